@@ -27,7 +27,7 @@ Rules that keep the kernels cached, portable and exact:
   replace Dr.Jit's (about 1 ulp; Dr.Jit's own float32 atan2 is 12 ulp).
 * Dr.Jit's LLVM kernels run with FTZ/DAZ (its thread pool sets MXCSR), so a
   subnormal operand reads as zero in every float instruction; see
-  :func:`prescale` for how the robust normalization still handles them.
+  :func:`prescale` for how normalization, multiply and rotate still handle them.
 * Data movement uses packet gathers/scatters (``dr.gather(ArrayXf, buf, i,
   shape=(K, n))``): on LLVM they become aligned vector loads/stores plus an
   in-register transpose, several times faster than K hardware gathers.
@@ -219,6 +219,11 @@ def inv_sqrt(x):
 _FAST_RANGE = {False: (2.0 ** -100, 2.0 ** 100), True: (2.0 ** -1000, 2.0 ** 1000)}
 
 
+def _below_fast_range(c):
+    """|c|² below the fast range: zero, subnormal-only or tiny vectors (NaN compares false)."""
+    return dot(c, c) < _FAST_RANGE[is_double(type(c[0]))][0]
+
+
 def normalize_robust(comps):
     """(unit vector, bad): c/|c| for a vector of any length; bad: zero or non-finite.
 
@@ -280,15 +285,42 @@ def multiply(a, b):
 
 
 def multiply_rounded(a, b):
-    """multiply() evaluated in float64 for float32 input and rounded once (error <= 0.5 ulp
-    of each output, like the reference), instead of float32 arithmetic whose cancellation
-    errors are ulps of the largest product."""
+    """a b with each output rounded once from float64 for float32 input (error <= 0.5 ulp of
+    each output, like the reference), instead of float32 arithmetic whose cancellation errors
+    are ulps of the largest product.
+
+    Tiny factors (|a|² or |b|² below the fast range: subnormal-only, or small enough for
+    flushed subnormal components to matter) take a ``dr.if_stmt`` rare path that multiplies
+    the exactly prescaled a' = a s_a and b' = b s_b and scales the product back by
+    1/(s_a s_b) (``_unscale_product``), because under DAZ the plain product reads their
+    subnormal components as 0.
+    """
     Float = type(a[0])
-    if is_double(Float):
-        return multiply(a, b)
-    F64 = importlib.import_module(Float.__module__).Float64
-    out = multiply(tuple(F64(c) for c in a), tuple(F64(c) for c in b))
-    return tuple(Float(c) for c in out)
+    F64 = Float if is_double(Float) else importlib.import_module(Float.__module__).Float64
+
+    def rounded(x, y, inv_scales=None):
+        out = multiply(tuple(F64(c) for c in x), tuple(F64(c) for c in y))
+        if inv_scales is not None:
+            out = _unscale_product(out, *(F64(s) for s in inv_scales))
+        return tuple(Float(c) for c in out)
+
+    def exact(*args):
+        (ca, _, _, _, inv_a), (cb, _, _, _, inv_b) = prescale(args[:4]), prescale(args[4:8])
+        return rounded(ca, cb, (inv_a, inv_b))
+
+    def regular(*args):
+        return tuple(args[8:])
+
+    return dr.if_stmt(tuple(a) + tuple(b) + rounded(a, b), _below_fast_range(a) | _below_fast_range(b),
+                      exact, regular)
+
+
+def _unscale_product(p, inv_a, inv_b):
+    """p inv_a inv_b for powers of two, with no intermediate overflow or underflow that the
+    result does not have: a mixed pair (one >= 1, one < 1) multiplies to a normal number first;
+    otherwise both steps move p the same way, so an intermediate over/underflow is the result's."""
+    mixed = (inv_a >= 1.0) ^ (inv_b >= 1.0)
+    return tuple(dr.select(mixed, c * (inv_a * inv_b), (c * inv_a) * inv_b) for c in p)
 
 
 def conjugate(q):
@@ -331,12 +363,27 @@ def right_matrix(q):
 
 def rotate(q, v):
     """(v', bad): v' = v + 2w (r × v) + 2 r × (r × v) for the unit (r, w), as t = 2 (r × v),
-    v' = v + w t + r × t."""
-    (x, y, z, w), bad = normalize_robust(q)
-    r = (x, y, z)
-    t = tuple(2.0 * c for c in cross(r, v))
-    d = cross(r, t)
-    return tuple(v[i] + w * t[i] + d[i] for i in range(3)), bad
+    v' = v + w t + r × t.
+
+    Rotation is linear, so a tiny v (|v|² below the fast range, where DAZ would read its
+    subnormal components as 0) is rotated as the exactly prescaled v s and scaled back by 1/s.
+    """
+    u, bad = normalize_robust(q)
+
+    def turned(r, w, vec):
+        t = tuple(2.0 * c for c in cross(r, vec))
+        d = cross(r, t)
+        return tuple(vec[i] + w * t[i] + d[i] for i in range(3))
+
+    def exact(*args):
+        c, _, _, _, inv_scale = prescale(args[4:7])
+        return tuple(x * inv_scale for x in turned(args[:3], args[3], c))
+
+    def regular(*args):
+        return tuple(args[7:])
+
+    out = dr.if_stmt(tuple(u) + tuple(v) + turned(u[:3], u[3], v), _below_fast_range(v), exact, regular)
+    return out, bad
 
 
 def matrix_of_unit(q):

@@ -182,6 +182,16 @@ def test_subnormal_inputs_survive_flush_to_zero(llvm):
     axis, angle = module.to_axis_angle(device, q, check=True)
     ref_axis, ref_angle = ref.to_axis_angle(None, q.astype(np.float64))
     assert np.abs(axis - ref_axis).max() <= 1e-6 and np.abs(angle - ref_angle).max() <= 1e-6
+    # multiply and rotate are not normalized: tiny operands are prescaled and the result scaled back
+    big = np.tile(np.array([[2e30, -1e30, 3e30, 1e30]], np.float32), (1000, 1))
+    for a, b in ((q, big), (big, q)):
+        want = ref.multiply(None, a.astype(np.float64), b.astype(np.float64))
+        assert np.abs(module.multiply(device, a, b) - want).max() <= 1e-6 * np.abs(want).max()
+    v = np.tile(np.array([[1.1e-38, 1.1e-38, 0.0]], np.float32), (1000, 1))  # subnormal parts ...
+    quarter_turn = np.tile(np.array([[0.0, 0.0, np.sin(np.pi / 8), np.cos(np.pi / 8)]], np.float32), (1000, 1))
+    got = module.rotate(device, quarter_turn, v)  # ... of a normal result: (0, 1.556e-38, 0)
+    assert np.abs(got[:, 1] - np.hypot(1.1e-38, 1.1e-38)).max() <= 1e-6 * 1.556e-38
+    assert np.abs(got[:, [0, 2]]).max() <= np.finfo(np.float32).smallest_normal
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])

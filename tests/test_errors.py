@@ -479,23 +479,15 @@ def test_huge_and_tiny_components(any_backend, op, dtype):
     _check_extreme(op, any_backend, dtype_or_skip(any_backend, dtype), "huge")
 
 
-DRJIT_FTZ = ("Dr.Jit's LLVM worker threads run with flush-to-zero and denormals-are-zero (nanothread's "
-             "pool_create(ftz=1) default): subnormal inputs read as 0 in launches over 16 elements; see docs/errors.md")
-DRJIT_FTZ_OPS = {"multiply", "rotate"}  # the ops whose subnormal case gives a wrong answer on drjit today
-
-
 @pytest.mark.parametrize("dtype", DTYPES)
 @pytest.mark.parametrize("op", OPS)
-def test_subnormal_components(any_backend, op, dtype, request):
+def test_subnormal_components(any_backend, op, dtype):
     """Subnormal components: correct (absolute error below the smallest normal number), or non-finite on overflow.
 
-    Known exception: the drjit backend (xfail, DRJIT_FTZ) for the ops whose result depends on subnormals.
+    On drjit this holds although its LLVM worker threads flush subnormals (FTZ/DAZ): its kernels
+    prescale tiny operands by exact powers of two on their bit patterns (kernels/drjit_kernels.py).
     """
-    dtype = dtype_or_skip(any_backend, dtype)
-    if any_backend == "drjit" and op in DRJIT_FTZ_OPS:
-        # not strict: whether a launch runs on the flushing worker threads varies within a process
-        request.applymarker(pytest.mark.xfail(reason=DRJIT_FTZ, raises=AssertionError))
-    _check_extreme(op, any_backend, dtype, "subnormal")
+    _check_extreme(op, any_backend, dtype_or_skip(any_backend, dtype), "subnormal")
 
 
 @pytest.mark.parametrize("dtype", DTYPES)

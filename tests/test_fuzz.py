@@ -14,9 +14,8 @@ Euler sequence, and ``check`` True or False.  Every call must either
   bad element.
 
 No other exception type, no crash (a segfault would kill the run), no hang
-(``faulthandler`` aborts a test stuck for 120 s).  Dr.Jit's flush-to-zero of
-subnormals (docs/errors.md) is the one documented exception: on drjit, inputs
-with subnormal components are only held to the type/shape/error rules.
+(``faulthandler`` aborts a test stuck for 120 s).  Subnormal inputs are held
+to the same rules on every backend, Dr.Jit's flush-to-zero workers included.
 
 Example counts: ``EXAMPLES`` per (function, backend), 19 functions × 4
 backends (see the report at the end of a run with ``-s``).
@@ -101,16 +100,6 @@ def call(function: str, args, backend: str, check: bool):
 
 def _outputs(result) -> tuple[np.ndarray, ...]:
     return result if isinstance(result, tuple) else (result,)
-
-
-def _has_subnormal(args) -> bool:
-    for a in args:
-        if isinstance(a, np.ndarray) and a.size:
-            tiny = np.finfo(a.dtype).smallest_normal
-            with np.errstate(invalid="ignore"):
-                if ((np.abs(a) < tiny) & (a != 0)).any():
-                    return True
-    return False
 
 
 def _euler_rotation(seq, angles):
@@ -199,31 +188,30 @@ def _make(function: str):
         if not _dtype_supported(backend, dtype):
             return
         COUNTS[f"{function}/{backend}"] = COUNTS.get(f"{function}/{backend}", 0) + 1
-        lenient = backend == "drjit" and _has_subnormal(args)  # documented flush-to-zero (docs/errors.md)
         try:
             got = call(function, args, backend, check)
         except (ValueError, TypeError) as exc:
             message = str(exc)
             assert message, f"{function}: {type(exc).__name__} without a message"
-            assert "internal error" not in message or lenient, message
-            if backend != "numpy" and not lenient and function not in ("from_matrix", "from_frame"):
+            assert "internal error" not in message, message
+            if backend != "numpy" and function not in ("from_matrix", "from_frame"):
                 # (matrix acceptance is a tolerance test, computed in float32 by float32 kernels)
                 with pytest.raises(type(exc)) as ref:
                     call(function, args, "numpy", check)
                 assert str(ref.value) == message, "the backend and the NumPy reference word the error differently"
             return
-        if function == "to_axis_angle" and not lenient:  # at angle π the axis sign is free: compare rotations
+        if function == "to_axis_angle":  # at angle π the axis sign is free: compare rotations
             _compare_axis_angle(got, call(function, args, "numpy", False), dtype)
         got = _outputs(got)
         # the reference on the same inputs (it computes in float64 and rounds once to their dtype), with the
         # same check unless matrix acceptance (a float32 tolerance test in float32 kernels) may differ
-        ref_check = check and function not in ("from_matrix", "from_frame") and not lenient
+        ref_check = check and function not in ("from_matrix", "from_frame")
         want = _outputs(call(function, args, "numpy", ref_check))
         assert len(got) == len(want)
         for g, w in zip(got, want):
             assert g.shape == w.shape, f"{function}: shape {g.shape}, expected {w.shape}"
             assert g.dtype == dtype, f"{function}: dtype {g.dtype}, expected {dtype}"
-        if lenient or function == "to_axis_angle" or (function in ("from_matrix", "from_frame") and not check):
+        if function == "to_axis_angle" or (function in ("from_matrix", "from_frame") and not check):
             return  # check=False does not look at matrices: a non-rotation gives an unspecified quaternion
         if function in ("nlerp", "slerp", "slerp_grid"):
             t = np.abs(args[2].astype(np.float64))
