@@ -21,10 +21,9 @@ and the kernel writes straight into the NumPy result (zero copy; the buffer is
 mapped once after the launch so the result is visible as OpenCL requires); on
 GPUs the inputs are copied in and the result copied out.  The maps, copies and
 the bad-index read are enqueued without blocking and waited for by one
-``finish``.  Large NumPy results (>= 4 MiB) come from a pool that recycles the
-memory of results the caller has dropped (see :class:`_OutputPool`;
-``QUATPOSE_OPENCL_POOL_MB`` bounds what it keeps, 0 turns it off): in a VM the
-first touch of fresh pages costs about as much as the slerp kernel itself.
+``finish``.  Large NumPy results come from :mod:`._pool`, which recycles the
+memory of results the caller has dropped: in a VM the first touch of fresh
+pages costs about as much as the slerp kernel itself.
 ``pyopencl.array.Array`` inputs (native arrays, see :mod:`quatpose._native`)
 are used in place: the kernel runs on their queue, in the program built for
 their context (:func:`device_for`), and writes into arrays allocated on that
@@ -34,20 +33,19 @@ across calls and its ``set_args`` is not thread-safe).
 """
 from __future__ import annotations
 
-import collections
 import contextlib
 import importlib.resources
 import os
 import re
 import tempfile
 import threading
-import weakref
 from dataclasses import dataclass
 
 import numpy as np
 import pyopencl as cl
 import pyopencl.array as cla
 
+from . import _pool
 from ._table import OPS, BackendUnavailable, BadInput, euler_axes
 
 __all__ = ["NAME", "open_device", "describe", "supports_dtype", "BuildError", "OpenCLDevice", *OPS]
@@ -468,93 +466,8 @@ def _n(x: np.ndarray) -> np.int64:
     return np.int64(len(x))
 
 
-ENV_POOL = "QUATPOSE_OPENCL_POOL_MB"
-"""Environment variable: the most MiB of freed result memory the output pool keeps (0: no pool)."""
-
-
-class _Lease:
-    """The base object of a pooled result: every view of the result keeps it alive."""
-
-    __slots__ = ("__array_interface__", "block", "__weakref__")
-
-
-class _OutputPool:
-    """Recycles the memory of large NumPy results that the caller has dropped.
-
-    On this kind of machine the first touch of a fresh result (page faults and the
-    kernel zeroing the pages, ~5-15 GB/s in a VM) costs as much as the slerp kernel
-    itself, and a large ``np.empty`` is a fresh ``mmap`` every call.  So results of
-    at least ``MIN_BYTES`` are views of pooled blocks: a result's ``base`` is a
-    :class:`_Lease` exposing its block through ``__array_interface__``, every view of
-    the result keeps that lease alive (NumPy's base chain stops at a non-array), and
-    only when the lease is collected (no view of the result is left) does a
-    ``weakref.finalize`` give the block back.
-    Nothing in use is ever reused.  Free blocks are kept up to ``limit`` bytes
-    (``$QUATPOSE_OPENCL_POOL_MB``, default 256; 0 turns the pool off), the newest
-    first; a block is reused only for a request of at least half its size.
-    """
-
-    MIN_BYTES = 4 << 20
-    ALIGN = 4096
-
-    def __init__(self):
-        self.lock = threading.Lock()
-        self.free: list[np.ndarray] = []  # uint8 blocks, owned by the pool, newest first
-        # blocks given back: the finalizers only append here (thread-safe, takes no lock,
-        # so a finalizer run by the garbage collector inside `empty` cannot deadlock)
-        self.returned: collections.deque[np.ndarray] = collections.deque()
-        try:
-            mib = float(os.environ.get(ENV_POOL, "256"))
-        except ValueError:
-            mib = 256.0
-        self.limit = int(max(0.0, mib) * (1 << 20))
-
-    def _collect(self) -> None:
-        """Move the returned blocks to ``free`` and trim it to ``limit`` (hold the lock)."""
-        while True:
-            try:
-                self.free.insert(0, self.returned.popleft())
-            except IndexError:
-                break
-        total = 0
-        for i, b in enumerate(self.free):
-            total += b.nbytes
-            if total > self.limit:
-                del self.free[i:]
-                break
-
-    def empty(self, shape: tuple[int, ...], dtype: np.dtype) -> np.ndarray:
-        dtype = np.dtype(dtype)
-        nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
-        if nbytes < self.MIN_BYTES or nbytes > self.limit:
-            return np.empty(shape, dtype=dtype)
-        block = None
-        with self.lock:
-            self._collect()
-            best = -1
-            for i, b in enumerate(self.free):
-                if nbytes <= b.nbytes <= 2 * nbytes and (best < 0 or b.nbytes < self.free[best].nbytes):
-                    best = i
-            if best >= 0:
-                block = self.free.pop(best)
-        if block is None:
-            raw = np.empty(nbytes + self.ALIGN, dtype=np.uint8)
-            off = (-raw.ctypes.data) % self.ALIGN
-            block = raw[off:off + nbytes]
-        lease = _Lease()
-        lease.block = block
-        lease.__array_interface__ = {"shape": tuple(int(d) for d in shape), "typestr": dtype.str,
-                                     "data": (block.ctypes.data, False), "version": 3}
-        out = np.asarray(lease)
-        weakref.finalize(lease, self.returned.append, block)
-        return out
-
-
-_pool = _OutputPool()
-
-
 def _empty(like, shape: tuple[int, ...]):
-    """A new array of ``like``'s kind: NumPy (large ones from :class:`_OutputPool`), or a
+    """A new array of ``like``'s kind: NumPy (large ones recycled, :mod:`._pool`), or a
     ``pyopencl.array.Array`` on ``like``'s queue."""
     if isinstance(like, np.ndarray):
         return _pool.empty(shape, like.dtype)

@@ -4,9 +4,10 @@ Host side of the kernels in :mod:`quatpose.kernels.warp_kernels`: one wrapper
 per op of :data:`quatpose._backends._table.OPS`, each a few lines around
 :func:`_launch`, which
 
-* on the CPU aliases the caller's NumPy arrays (inputs) and freshly allocated
-  ``np.empty`` arrays (outputs) as flat Warp arrays, without copying, launches,
-  and returns the NumPy outputs Warp wrote into;
+* on the CPU aliases the caller's NumPy arrays (inputs) and new NumPy arrays
+  (outputs; large ones on memory recycled by :mod:`._pool`) as flat Warp
+  arrays, without copying, launches, and returns the NumPy outputs Warp wrote
+  into;
 * on CUDA copies the inputs to the device, launches, and copies the outputs
   back into the NumPy arrays;
 * takes ``wp.array`` inputs (native arrays, see :mod:`quatpose._native`)
@@ -33,6 +34,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from . import _pool
 from ._host import cpu_name
 from ._table import BackendUnavailable, BadInput, euler_axes
 
@@ -267,9 +269,10 @@ def _launch_chunk(device, kernel, n, inputs, outputs, params, check, shared, gri
 
 
 def _empty(n: int, shape: tuple[int, ...], like):
-    """A new (n, *shape) array of ``like``'s kind: NumPy, or a ``wp.array`` on ``like``'s device."""
+    """A new (n, *shape) array of ``like``'s kind: NumPy (large ones recycled, :mod:`._pool`),
+    or a ``wp.array`` on ``like``'s device."""
     if isinstance(like, np.ndarray):
-        return np.empty((n, *shape), dtype=like.dtype)
+        return _pool.empty((n, *shape), like.dtype)
     return wp.empty((n, *shape), dtype=like.dtype, device=like.device)
 
 
