@@ -12,6 +12,7 @@ import pytest
 
 import quatpose
 from conftest import backend_or_skip
+from quatpose import _backends as registry
 from quatpose import interpolation as ip
 from quatpose import io as qio
 from quatpose.cli import main
@@ -291,6 +292,27 @@ def _bad_frame(tmp_path):
     np.savez(tmp_path / "in.npz", frames0=f, frames1=g)
 
 
+def _left_handed_frame(tmp_path):
+    f = frames_of(quatpose.random(4, seed=1))
+    g = f.copy()
+    g[2] = -g[2]  # orthonormal, det = -1
+    np.savez(tmp_path / "in.npz", frames0=f, frames1=g)
+
+
+def _nan_frame(tmp_path):
+    f = frames_of(quatpose.random(4, seed=1))
+    g = f.copy()
+    g[1, 2, 0] = np.nan
+    np.savez(tmp_path / "in.npz", frames0=g, frames1=f)
+
+
+def _two_bad_quaternions(tmp_path):
+    arrays = _good(tmp_path)
+    arrays["q0"][3] = 0
+    arrays["q1"][2] = np.inf  # same chunk of 2: the first bad pair is named, not the first member
+    np.savez(tmp_path / "in.npz", **arrays)
+
+
 def _csv(text):
     def build(tmp_path):
         (tmp_path / "in.csv").write_text(text)
@@ -313,6 +335,9 @@ BAD_INPUTS = {
     "zero-quaternion": ("in.npz", _zero_quaternion, "q1 at pair 3 is zero"),
     "nan-position": ("in.npz", _nan_position, "p1 at pair 4 is non-finite"),
     "bad-frame": ("in.npz", _bad_frame, "frames1 at pair 2 is not orthonormal"),
+    "left-handed-frame": ("in.npz", _left_handed_frame, "frames1 at pair 2 is left-handed (det = -1)"),
+    "nan-frame": ("in.npz", _nan_frame, "frames0 at pair 1 is non-finite"),
+    "first-bad-pair": ("in.npz", _two_bad_quaternions, "q1 at pair 2 is non-finite (NaN or inf): [inf, inf, inf, inf]"),
     "csv-bad-number": ("in.csv", _csv(_CSV_HEADER + _CSV_ROW * 3 + "0,0,0,1,0,0.6,x,0.8\n"),
                        "in.csv, line 5, column q1_z: cannot parse 'x'"),
     "csv-short-row": ("in.csv", _csv(_CSV_HEADER + _CSV_ROW + "0,0,0,1\n"), "line 3: expected 8 fields, got 4"),
@@ -352,6 +377,20 @@ def test_bad_input_on_kernel_backends(tmp_path, capsys, any_backend):
     _zero_quaternion(tmp_path)
     rc, _, err = run(capsys, "interpolate", tmp_path / "in.npz", "-o", tmp_path / "o.npz", "--backend", any_backend)
     assert "q1 at pair 3 is zero" in assert_refused(rc, err, tmp_path, ["in.npz"])
+
+
+@pytest.mark.parametrize("command", ["interpolate", "trajectory"])
+def test_backend_that_cannot_run_is_refused_up_front(tmp_path, capsys, monkeypatch, command):
+    """The library's message as it is: the backend is resolved before any chunk, so no pair or file is blamed."""
+    monkeypatch.setattr(registry, "_opened", {("opencl", None): registry.BackendUnavailable("simulated: no driver")})
+    if command == "interpolate":
+        src = "in.npz"
+        np.savez(tmp_path / src, **_good(tmp_path))
+    else:
+        src = "keys.npz"
+        _keys(tmp_path)
+    rc, _, err = run(capsys, command, tmp_path / src, "-o", tmp_path / "o.npz", "--steps", 4, "--backend", "opencl")
+    assert assert_refused(rc, err, tmp_path, [src]) == "quatpose: error: Backend 'opencl' cannot run here: simulated: no driver"
 
 
 def test_output_folder_missing_or_not_writable(tmp_path, capsys, monkeypatch):
@@ -534,6 +573,32 @@ def test_trajectory_bad_keys(tmp_path, capsys):
     np.savez(tmp_path / "keys.npz", times=np.arange(4.0), q=q)
     rc, _, err = run(capsys, "trajectory", tmp_path / "keys.npz", "-o", tmp_path / "o.npz", "--steps", 4)
     assert "q[1, 2] is non-finite" in assert_refused(rc, err, tmp_path, ["keys.npz"])
+    q[1, 2] = 0
+    np.savez(tmp_path / "keys.npz", times=np.arange(4.0), q=q, p=np.zeros((2, 4, 3)))
+    rc, _, err = run(capsys, "trajectory", tmp_path / "keys.npz", "-o", tmp_path / "o.npz", "--steps", 4,
+                     "--scalar-first", "--chunk", 1)
+    assert "keys.npz: q[1, 2] is zero: [0, 0, 0, 0]" in assert_refused(rc, err, tmp_path, ["keys.npz"])
+    p = np.zeros((2, 4, 3))
+    p[1, 3, 2] = np.inf
+    np.savez(tmp_path / "keys.npz", times=np.arange(4.0), q=quatpose.random((2, 4), seed=1), p=p)
+    rc, _, err = run(capsys, "trajectory", tmp_path / "keys.npz", "-o", tmp_path / "o.npz", "--steps", 4)
+    assert "keys.npz: p[1, 3] is non-finite (NaN or inf): [0, 0, inf]" in assert_refused(rc, err, tmp_path, ["keys.npz"])
+    frames = frames_of(quatpose.random((2, 4), seed=1))
+    frames[1, 2] *= 1.5
+    np.savez(tmp_path / "keys.npz", times=np.arange(4.0), frames=frames)
+    rc, _, err = run(capsys, "trajectory", tmp_path / "keys.npz", "-o", tmp_path / "o.npz", "--steps", 4)
+    line = assert_refused(rc, err, tmp_path, ["keys.npz"])
+    assert "keys.npz: frames[1, 2] is not orthonormal" in line and "--orthonormalize" in line
+
+
+def test_trajectory_progress_counts_every_pass(tmp_path, capsys, monkeypatch):
+    """Per-trajectory times in chunks are one more pass over the chunks (t, then q and p): the bar ends at its total."""
+    _keys(tmp_path, per_trajectory=True)
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
+    rc, _, err = run(capsys, "trajectory", tmp_path / "keys.npz", "-o", tmp_path / "path.npz", "--steps", 5,
+                     "--chunk", 3, "--backend", "numpy")
+    assert rc == 0, err
+    assert " 60/60 samples" in err  # 4 trajectories x 5 samples x 3 passes
 
 
 # --------------------------------------------------------------------------- demo, compare, backends

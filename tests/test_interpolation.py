@@ -270,6 +270,12 @@ def test_interpolate_validation_messages():
     for method in METHODS:
         with pytest.raises(ValueError, match="`q1` has zero norm at index 2"):
             interpolate(q, bad, 4, method=method, backend="numpy")
+    bad0 = q.copy()
+    bad0[2] = np.nan
+    bad[1] = np.inf
+    for method in METHODS:  # the smallest bad index over both arguments, as the kernels report it
+        with pytest.raises(ValueError, match=r"`q1` is non-finite \(NaN or inf\) at index 1:"):
+            interpolate(bad0, bad, 4, method=method, backend="numpy")
     sheared = np.eye(3)[None].repeat(2, 0)
     sheared[1, 0, 1] = 0.3
     with pytest.raises(ValueError, match=r"`q1` \(frames=True\):.*not orthonormal at index 1"):

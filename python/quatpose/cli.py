@@ -482,70 +482,99 @@ def _interpolation():
     return interpolation
 
 
-def _quaternion_problem(q: np.ndarray) -> np.ndarray:
-    """Boolean (n,) of rows that are not usable rotations (non-finite or zero)."""
-    flat = q.reshape(len(q), -1)
-    return ~(np.isfinite(flat).all(axis=1) & flat.any(axis=1))
-
-
-def _frame_problem(f: np.ndarray, tol: float) -> tuple[int, str] | None:
-    """(first bad row, why) of (n, 3, 3) frames, or None."""
-    f64 = f.astype(np.float64)
-    finite = np.isfinite(f64.reshape(len(f64), -1)).all(axis=1)
-    if not finite.all():
-        return int(np.argmin(finite)), "is non-finite (NaN or inf)"
-    gram = f64 @ np.swapaxes(f64, -1, -2)
-    dev = np.max(np.abs(gram - np.eye(3)), axis=(-2, -1))
-    if (dev > tol).any():
-        i = int(np.argmax(dev > tol))
-        return i, f"is not orthonormal (max |F F^T - I| = {dev[i]:.3g} > {tol:g}; --orthonormalize accepts it)"
-    det = np.linalg.det(f64)
-    if (det <= 0).any():
-        i = int(np.argmax(det <= 0))
-        return i, f"is left-handed (det = {det[i]:.3g}), not a rotation"
-    return None
-
-
 def _format_values(a: np.ndarray) -> str:
     return "[" + ", ".join(f"{x:.6g}" for x in np.asarray(a, dtype=np.float64).reshape(-1)) + "]"
+
+
+@np.errstate(invalid="ignore", over="ignore")  # non-finite or huge frames: NaN or inf deviations, refused
+def _bad_row_error(src_name: str, named: Sequence[tuple[str, np.ndarray]], kind: str, label: Callable[[str, int], str],
+                   dtype: np.dtype, scalar_first: bool) -> InputError | None:
+    """The message for the first row that ``kind`` refuses in ``named`` ((member, (n, ...) rows)), else None.
+
+    ``kind`` is "quaternions" or "frames" (rows the library refused: this only
+    finds the row, to name it in the file) or "positions" (which the library
+    does not check: they are data).  The first row is the smallest index, then
+    the first member, as the kernels report it; ``label(member, row)`` names it
+    (``q1 at pair 3 (line 5)``, ``q[1, 2]``).
+    """
+    ip = _interpolation()
+    from ._validation import ORTHONORMAL_TOL
+
+    tol = ORTHONORMAL_TOL[np.dtype(dtype)]
+
+    def refused(rows: np.ndarray) -> np.ndarray:
+        if kind == "quaternions":
+            return ip._bad_quaternions(rows)
+        if kind == "frames":
+            return ~(ip.orthonormality_error(rows) <= tol) | ~(np.linalg.det(rows.astype(np.float64)) > 0)
+        return ~np.isfinite(rows).all(axis=-1)
+
+    hits = [(int(np.argmax(bad)), k) for k, bad in enumerate(refused(rows) for _, rows in named) if bad.any()]
+    if not hits:
+        return None
+    i, k = min(hits)
+    member, row = named[k][0], named[k][1][i]
+    where = label(member, i)
+    if not np.isfinite(row).all():
+        why = "is non-finite (NaN or inf)"
+    elif kind == "quaternions":
+        why = "is zero"
+    else:
+        deviation = float(ip.orthonormality_error(row))
+        if deviation > tol:
+            why = f"is not orthonormal (max |F F^T - I| = {deviation:.3g} > {tol:g}; --orthonormalize accepts it)"
+        else:
+            why = f"is left-handed (det = {np.linalg.det(row.astype(np.float64)):.3g}), not a rotation"
+    if kind == "frames":
+        return InputError(f"{src_name}: {where} {why}")
+    shown = qio.to_scalar_first(row) if kind == "quaternions" and scalar_first else row
+    suffix = "; rotations need finite, nonzero quaternions" if kind == "quaternions" else ""
+    return InputError(f"{src_name}: {where} {why}: {_format_values(shown)}{suffix}")
+
+
+_MEMBER_TRAILING = {"q": (4,), "p": (3,), "R": (3, 3), "omega": (3,)}
+
+
+def _member(key: str, poses: Any, omega: np.ndarray | None, dtype: np.dtype, args) -> np.ndarray:
+    """Output member ``key`` (q, p, R or omega) of one chunk, in ``dtype``; q in --scalar-first order."""
+    if key == "q":
+        q = np.asarray(poses.q, dtype=dtype)
+        return qio.to_scalar_first(q) if args.scalar_first else q
+    if key == "R":
+        return np.asarray(poses.to_matrix(backend=args.backend), dtype=dtype)
+    return np.asarray(poses.p if key == "p" else omega, dtype=dtype)
+
+
+def _replayable(produce: Callable[[], Iterator[Any]], keep: bool) -> Callable[[], Iterator[Any]]:
+    """Each call is a pass over ``produce()``; with ``keep`` (one chunk) later calls replay the first pass."""
+    kept: list = []
+
+    def passes() -> Iterator[Any]:
+        if kept:
+            yield from kept
+            return
+        for item in produce():
+            if keep:
+                kept.append(item)
+            yield item
+
+    return passes
 
 
 # --------------------------------------------------------------------------- interpolate
 
 
-def _chunk_error(src_name: str, chunk: qio.PairChunk, kind: str, dtype: np.dtype, exc: Exception,
-                 scalar_first: bool) -> InputError:
-    """Turn a library ValueError on a chunk into a message naming the pair (and CSV line)."""
-    from ._validation import ORTHONORMAL_TOL
-
-    names = ("q0", "q1") if kind == "quaternions" else ("frames0", "frames1")
-    for name, arr in zip(names, (chunk.r0, chunk.r1)):
-        if kind == "quaternions":
-            bad = _quaternion_problem(arr)
-            if bad.any():
-                i = int(np.argmax(bad))
-                why = "is non-finite (NaN or inf)" if not np.isfinite(arr[i]).all() else "is zero"
-                shown = qio.to_scalar_first(arr[i]) if scalar_first else arr[i]
-                return InputError(f"{src_name}: {name} at {chunk.where(i)} {why}: {_format_values(shown)}; "
-                                  "rotations need finite, nonzero quaternions")
-        else:
-            found = _frame_problem(arr, ORTHONORMAL_TOL[np.dtype(dtype)])
-            if found:
-                i, why = found
-                return InputError(f"{src_name}: {name} at {chunk.where(i)} {why}")
-    last = chunk.start + len(chunk) - 1
-    return InputError(f"{src_name}: pairs {chunk.start}..{last}: {_one_line(exc)}")
-
-
 def _interpolate_chunk(src: qio.PairSource, chunk: qio.PairChunk, t: np.ndarray, args, dtype: np.dtype):
     ip = _interpolation()
     name = os.path.basename(src.path)
-    for key, p in (("p0", chunk.p0), ("p1", chunk.p1)):
-        if p is not None:
-            bad = ~np.isfinite(p).all(axis=1)
-            if bad.any():
-                i = int(np.argmax(bad))
-                raise InputError(f"{name}: {key} at {chunk.where(i)} is non-finite (NaN or inf): {_format_values(p[i])}")
+
+    def label(member: str, i: int) -> str:
+        return f"{member} at {chunk.where(i)}"
+
+    if src.has_positions:
+        bad = _bad_row_error(name, [("p0", chunk.p0), ("p1", chunk.p1)], "positions", label, dtype, args.scalar_first)
+        if bad:
+            raise bad
     r0, r1 = chunk.r0, chunk.r1
     frames = src.kind == "frames"
     if frames and args.orthonormalize:
@@ -555,11 +584,11 @@ def _interpolate_chunk(src: qio.PairSource, chunk: qio.PairChunk, t: np.ndarray,
     try:
         return ip.interpolate(r0, r1, t=t, p0=chunk.p0, p1=chunk.p1, frames=frames, method=args.method,
                               seq=args.seq, backend=args.backend)
-    except ValueError as exc:
-        if "backend" in str(exc).lower() and "cannot run" in str(exc).lower():
-            raise
-        raise _chunk_error(name, qio.PairChunk(chunk.start, r0, r1, chunk.p0, chunk.p1, chunk.lines),
-                           src.kind, dtype, exc, args.scalar_first) from None
+    except ValueError as exc:  # the backend was resolved up front (_backend_info), so this is about the data
+        members = [("frames0", r0), ("frames1", r1)] if frames else [("q0", r0), ("q1", r1)]
+        found = _bad_row_error(name, members, src.kind, label, dtype, args.scalar_first)
+        span = f"pairs {chunk.start}..{chunk.start + len(chunk) - 1}"
+        raise found or InputError(f"{name}: {span}: {_one_line(exc)}") from None
 
 
 def cmd_interpolate(args) -> int:
@@ -583,46 +612,32 @@ def cmd_interpolate(args) -> int:
     backend_name, backend_desc = _backend_info(args.backend, dtype, min(n, chunk_pairs) * m)
     members = ["q"] + (["p"] if src.has_positions else []) + (["R"] if args.matrices else [])
     single = n <= chunk_pairs
+    # The .npz members are written one after another, so with several chunks each member computes them
+    # again: memory stays bounded by a chunk (one chunk is kept and reused).
     passes = 1 if (out_kind == "csv" or single) else len(members)
     progress = _Progress(n * m * passes, _progress_enabled(args))
-    cache: list = []
 
-    def computed() -> Iterator[tuple[qio.PairChunk, Any]]:
-        if single and cache:
-            yield from cache
-            return
+    def produce() -> Iterator[tuple[int, Any, None]]:
         for chunk in src.chunks(chunk_pairs, dtype):
             poses = _interpolate_chunk(src, chunk, t, args, dtype)
             progress.update(len(chunk) * m)
-            if single:
-                cache.append((chunk, poses))
-            yield chunk, poses
+            yield chunk.start, poses, None
 
-    def quaternions(poses) -> np.ndarray:
-        q = np.asarray(poses.q, dtype=dtype)
-        return qio.to_scalar_first(q) if args.scalar_first else q
-
-    def matrices(poses) -> np.ndarray:
-        return np.asarray(poses.to_matrix(backend=args.backend), dtype=dtype)
-
-    extract: dict[str, Callable[[Any], np.ndarray]] = {
-        "q": quaternions, "p": lambda poses: np.asarray(poses.p, dtype=dtype), "R": matrices}
-    shapes = {"q": (n, m, 4), "p": (n, m, 3), "R": (n, m, 3, 3)}
+    computed = _replayable(produce, keep=single)
     try:
         with qio.atomic_output(args.output, force=args.force, inputs=[args.input]) as f:
             if out_kind == "npz":
                 with qio.NpzStreamWriter(f) as writer:
                     writer.write_array("t", dtype, (m,), [t])
                     for key in members:
-                        writer.write_array(key, dtype, shapes[key], (extract[key](poses) for _, poses in computed()))
+                        writer.write_array(key, dtype, (n, m) + _MEMBER_TRAILING[key],
+                                           (_member(key, pz, om, dtype, args) for _, pz, om in computed()))
             else:
                 cols = qio.csv_output_columns(positions=src.has_positions, matrices=args.matrices,
                                               scalar_first=args.scalar_first)
                 writer = qio.CsvPoseWriter(f, cols, dtype)
-                for chunk, poses in computed():
-                    writer.write(chunk.start, t, quaternions(poses),
-                                 poses.p if src.has_positions else None,
-                                 matrices(poses) if args.matrices else None)
+                for start, pz, om in computed():
+                    writer.write(start, t, *(_member(key, pz, om, dtype, args) for key in members))
                 writer.close()
     finally:
         progress.close()
@@ -634,28 +649,6 @@ def cmd_interpolate(args) -> int:
 
 
 # --------------------------------------------------------------------------- trajectory
-
-
-def _keyframe_error(name: str, start: int, rot: np.ndarray, kind: str, dtype: np.dtype, exc: Exception,
-                    scalar_first: bool) -> InputError:
-    from ._validation import ORTHONORMAL_TOL
-
-    key = "q" if kind == "quaternions" else "frames"
-    flat = rot.reshape((-1,) + rot.shape[2:])
-    k = rot.shape[1]
-    if kind == "quaternions":
-        bad = _quaternion_problem(flat)
-        if bad.any():
-            i = int(np.argmax(bad))
-            why = "is non-finite (NaN or inf)" if not np.isfinite(flat[i]).all() else "is zero"
-            shown = qio.to_scalar_first(flat[i]) if scalar_first else flat[i]
-            return InputError(f"{name}: {key}[{start + i // k}, {i % k}] {why}: {_format_values(shown)}")
-    else:
-        found = _frame_problem(flat, ORTHONORMAL_TOL[np.dtype(dtype)])
-        if found:
-            i, why = found
-            return InputError(f"{name}: {key}[{start + i // k}, {i % k}] {why}")
-    return InputError(f"{name}: trajectories {start}..{start + len(rot) - 1}: {_one_line(exc)}")
 
 
 def cmd_trajectory(args) -> int:
@@ -681,9 +674,9 @@ def cmd_trajectory(args) -> int:
     members = ["q"] + (["p"] if src.has_positions else []) + (["R"] if args.matrices else []) \
         + (["omega"] if args.angular_velocity else [])
     single = b <= chunk_b
-    passes = 1 if (out_kind == "csv" or single) else len(members)
+    # as in cmd_interpolate; per-trajectory times are one more member computed from the chunks
+    passes = 1 if (out_kind == "csv" or single) else len(members) + int(per_traj)
     progress = _Progress(b * m * passes, _progress_enabled(args), "samples")
-    cache: list = []
 
     def sample_times(times: np.ndarray) -> np.ndarray:
         if sample is not None:
@@ -692,37 +685,32 @@ def cmd_trajectory(args) -> int:
             return np.linspace(float(times[0]), float(times[-1]), m)
         return np.linspace(times[:, 0].astype(np.float64), times[:, -1].astype(np.float64), m, axis=-1)
 
-    def computed():
-        if single and cache:
-            yield from cache
-            return
+    def produce() -> Iterator[tuple[int, Any, np.ndarray | None]]:
         for start, times, rot, pos in src.chunks(chunk_b, dtype):
-            if pos is not None and not np.isfinite(pos).all():
-                i = int(np.argmax(~np.isfinite(pos.reshape(-1, 3)).all(axis=1)))
-                raise InputError(f"{name}: p[{start + i // src.k}, {i % src.k}] is non-finite (NaN or inf)")
+
+            def label(member: str, i: int) -> str:  # i: flat over this chunk's (trajectory, keyframe)
+                return f"{member}[{start + i // src.k}, {i % src.k}]"
+
+            if pos is not None:
+                bad = _bad_row_error(name, [("p", pos.reshape(-1, 3))], "positions", label, dtype, args.scalar_first)
+                if bad:
+                    raise bad
             try:
                 q = ip.from_frames(rot, backend=args.backend) if src.kind == "frames" else rot
                 traj = ip.Trajectory(times, q, pos, method=args.method, positions=args.positions, backend=args.backend)
                 s = sample_times(times)
                 poses = traj(s)
                 omega = traj.angular_velocity(s) if args.angular_velocity else None
-            except ValueError as exc:
-                if "cannot run" in str(exc):
-                    raise
-                raise _keyframe_error(name, start, rot, src.kind, dtype, exc, args.scalar_first) from None
+            except ValueError as exc:  # the backend was resolved up front (_backend_info), so this is about the data
+                member = "q" if src.kind == "quaternions" else "frames"
+                found = _bad_row_error(name, [(member, rot.reshape((-1,) + rot.shape[2:]))], src.kind, label, dtype,
+                                       args.scalar_first)
+                span = f"trajectories {start}..{start + len(rot) - 1}"
+                raise found or InputError(f"{name}: {span}: {_one_line(exc)}") from None
             progress.update(len(rot) * m)
-            item = (start, poses, omega)
-            if single:
-                cache.append(item)
-            yield item
+            yield start, poses, omega
 
-    def quaternions(poses) -> np.ndarray:
-        q = np.asarray(poses.q, dtype=dtype)
-        return qio.to_scalar_first(q) if args.scalar_first else q
-
-    def matrices(poses) -> np.ndarray:
-        return np.asarray(poses.to_matrix(backend=args.backend), dtype=dtype)
-
+    computed = _replayable(produce, keep=single)
     try:
         with qio.atomic_output(args.output, force=args.force, inputs=[args.keys]) as f:
             if out_kind == "npz":
@@ -732,22 +720,16 @@ def cmd_trajectory(args) -> int:
                     else:
                         writer.write_array("t", dtype, (m,), [sample.astype(dtype) if sample is not None
                                                               else sample_times(src.times).astype(dtype)])
-                    extract = {"q": lambda pz, om: quaternions(pz), "p": lambda pz, om: np.asarray(pz.p, dtype),
-                               "R": lambda pz, om: matrices(pz), "omega": lambda pz, om: np.asarray(om, dtype)}
-                    shapes = {"q": (b, m, 4), "p": (b, m, 3), "R": (b, m, 3, 3), "omega": (b, m, 3)}
                     for key in members:
-                        writer.write_array(key, dtype, shapes[key],
-                                           (extract[key](pz, om) for _, pz, om in computed()))
+                        writer.write_array(key, dtype, (b, m) + _MEMBER_TRAILING[key],
+                                           (_member(key, pz, om, dtype, args) for _, pz, om in computed()))
             else:
                 cols = qio.csv_output_columns(positions=src.has_positions, matrices=args.matrices,
                                               scalar_first=args.scalar_first, index="trajectory",
                                               angular_velocity=args.angular_velocity)
                 writer = qio.CsvPoseWriter(f, cols, dtype)
                 for start, pz, om in computed():
-                    writer.write(start, np.asarray(pz.t, np.float64), quaternions(pz),
-                                 pz.p if src.has_positions else None,
-                                 matrices(pz) if args.matrices else None,
-                                 om if args.angular_velocity else None)
+                    writer.write(start, pz.t, *(_member(key, pz, om, dtype, args) for key in members))
                 writer.close()
     finally:
         progress.close()

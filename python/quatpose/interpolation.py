@@ -128,13 +128,21 @@ def _pairs_array(name: str, value: Any, trailing: tuple[int, ...]) -> np.ndarray
     return a
 
 
+def _bad_quaternions(q: np.ndarray) -> np.ndarray:
+    """Mask over the quaternions of (..., 4) that the rotation ops refuse: zero or non-finite."""
+    return ~(np.isfinite(q).all(axis=-1) & q.any(axis=-1))
+
+
 def _check_quaternions(named: list[tuple[str, np.ndarray]], batch: tuple[int, ...]) -> None:
-    """Host check (one O(N) pass) for zero or non-finite quaternions, with the package's message."""
-    for name, q in named:
-        flat = q.reshape(-1, 4)
-        bad = ~(np.isfinite(flat).all(axis=1) & flat.any(axis=1))
-        if bad.any():
-            raise v.explain_quaternions(int(np.argmax(bad)), batch, [(name, flat)])
+    """Host check (one O(N) pass) for zero or non-finite quaternions, with the package's message.
+
+    Like the kernels it reports the smallest bad flat index over all the arguments
+    (the first argument bad there is named).
+    """
+    flat = [(name, q.reshape(-1, 4)) for name, q in named]
+    first = [int(np.argmax(bad)) for bad in (_bad_quaternions(q) for _, q in flat) if bad.any()]
+    if first:
+        raise v.explain_quaternions(min(first), batch, flat)
 
 
 def _unit64(q: np.ndarray) -> np.ndarray:
@@ -294,7 +302,8 @@ def interpolate(q0: Any, q1: Any, steps: int | None = None, *, t: Any = None, p0
         qa, qb = qs
     else:
         qa, qb = arrays["q0"], arrays["q1"]
-        if check and method != "slerp":  # slerp checks inside its kernel
+        # Not left to the ops: nlerp's indexes the (N, M) grid, to_matrix/to_euler name `q`; slerp's grid indexes pairs.
+        if check and method != "slerp":
             _check_quaternions([("q0", qa), ("q1", qb)], (n,))
 
     out_frames = None
