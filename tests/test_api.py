@@ -1,6 +1,8 @@
 """The public layer: validation messages, dtype rules, broadcasting, backend choice."""
 from __future__ import annotations
 
+import importlib
+
 import numpy as np
 import pytest
 
@@ -71,13 +73,19 @@ def test_slerp_grid_shape_and_values_match_pairwise():
     assert quatpose.slerp(q0[0, 0], q1[0, 0], t).shape == (7, 4)
 
 
-def test_non_contiguous_and_readonly_inputs_are_correct():
-    q = quatpose.random((20, 4), seed=6)  # (20, 4, 4): take a strided (..., 4) view
-    view = q[::-2, 1]
+def test_non_contiguous_and_readonly_inputs_are_correct(any_backend):
+    """Strided, read-only and Fortran-ordered inputs give the reference's values on every backend, untouched."""
+    q = quatpose.random((400, 4), seed=6)  # (400, 4, 4): take strided (..., 4) views
+    view = q[::-2, 1]  # 200 quaternions, every other row of one column
     view.flags.writeable = False
-    np.testing.assert_array_equal(quatpose.normalize(view), quatpose.normalize(np.ascontiguousarray(view)))
+    keep = view.copy()
+    want = quatpose.normalize(np.ascontiguousarray(view), backend="numpy")
+    np.testing.assert_allclose(quatpose.normalize(view, backend=any_backend), want, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(view, keep)
     fortran = np.asfortranarray(q[:, 0])
-    np.testing.assert_array_equal(quatpose.to_matrix(fortran), quatpose.to_matrix(np.ascontiguousarray(fortran)))
+    assert not fortran.flags.c_contiguous
+    want = quatpose.to_matrix(np.ascontiguousarray(fortran), backend="numpy")
+    np.testing.assert_allclose(quatpose.to_matrix(fortran, backend=any_backend), want, rtol=0, atol=1e-12)
 
 
 def test_empty_batches_return_empty_results_of_the_right_shape():
@@ -101,13 +109,29 @@ def test_backend_that_cannot_run_says_why(monkeypatch):
         quatpose.normalize([0, 0, 0, 1], backend="warp:cuda:7")
 
 
-def test_auto_uses_numpy_for_tiny_batches_and_the_measured_order_above():
-    tiny, _ = registry.resolve("auto", np.dtype(np.float32), registry.AUTO_MIN_BATCH - 1)
-    assert tiny.NAME == "numpy"
-    for size in (registry.AUTO_MIN_BATCH, 10**8):
-        module, _ = registry.resolve("auto", np.dtype(np.float32), size)
-        usable = [c for c in registry.auto_order(size) if c.split(":")[0] in quatpose.backends()]
-        assert module.NAME == (usable[0].split(":")[0] if usable else "numpy")
+# README, "Backends": for NumPy data "auto" uses NumPy below 64 elements, then the first that runs
+# here of OpenCL, Dr.Jit (LLVM), Warp (CPU).  The documented contract, written out here on purpose.
+DOCUMENTED_AUTO_ORDER = ("opencl", "drjit", "warp")
+DOCUMENTED_AUTO_MIN_BATCH = 64
+
+
+def test_auto_uses_numpy_for_tiny_batches_and_the_documented_order_above(monkeypatch):
+    """Which backend's kernel an "auto" call actually runs, for batches below, at and above 64 elements."""
+    ran = []
+    for name in quatpose.backends():  # spy on every backend that runs here
+        module = importlib.import_module(registry.MODULES[name])
+        original = module.normalize
+        monkeypatch.setattr(module, "normalize",
+                            lambda device, *a, _name=name, _f=original, **k: ran.append(_name) or _f(device, *a, **k))
+    above = next((b for b in DOCUMENTED_AUTO_ORDER if b in quatpose.backends()), "numpy")
+    cases = [(1, "numpy"), (DOCUMENTED_AUTO_MIN_BATCH - 1, "numpy"), (DOCUMENTED_AUTO_MIN_BATCH, above),
+             (20_000, above)]
+    for size, expected in cases:
+        q = quatpose.random((size,), np.float32, seed=size)
+        ran.clear()
+        out = quatpose.normalize(q)
+        assert ran == [expected], f"auto on {size} elements ran {ran}, expected {expected!r}"
+        np.testing.assert_allclose(out, quatpose.normalize(q, backend="numpy"), rtol=0, atol=1e-6)
 
 
 def test_backends_lists_numpy_with_a_description():

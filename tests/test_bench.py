@@ -6,6 +6,7 @@ the frameworks' thread pools and the Dr.Jit probe never touch the test process.
 from __future__ import annotations
 
 import json
+import math
 import struct
 import subprocess
 import sys
@@ -36,6 +37,10 @@ def test_writes_json_markdown_png(tiny_run):
     assert sorted(p.name for p in out.iterdir()) == ["ci.json", "ci.md", "ci.png"]
 
 
+def _finite_positive(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and x > 0
+
+
 def test_json_is_complete_and_sane(tiny_run):
     out, _ = tiny_run
     result = json.loads((out / "ci.json").read_text())
@@ -44,14 +49,22 @@ def test_json_is_complete_and_sane(tiny_run):
     assert result["versions"]["numpy"] == np.__version__
     assert result["date"] and result["elapsed_s"] > 0 and not result["interrupted"]
     assert "commit" in result["git"]
+    assert result["config"]["tiny"] and result["config"]["dtypes"] == ["float32"]
     records = result["records"]
     assert {r["op"] for r in records} == set(bench.OPS)
     for r in records:
         assert r["status"] in ("ok", "skipped", "failed")
         if r["status"] == "ok":
-            assert r["repeats"] >= 1 and len(r["samples_s"]) == r["repeats"]
-            assert 0 < r["min_s"] <= r["median_s"] <= r["max_s"]
-            assert r["rate"] > 0 and r["bytes"] > 0
+            samples = r["samples_s"]
+            assert r["repeats"] >= 1 and len(samples) == r["repeats"], r
+            assert all(_finite_positive(x) for x in samples), r
+            # the summary fields are those of the samples, the rates those of the median
+            assert r["min_s"] == min(samples) and r["max_s"] == max(samples)
+            assert r["median_s"] == pytest.approx(float(np.median(samples)), rel=1e-12)
+            assert r["elements"] > 0 and r["bytes"] > 0
+            assert r["rate"] == pytest.approx(r["elements"] / r["median_s"], rel=1e-9)
+            assert r["gbps"] == pytest.approx(r["bytes"] / r["median_s"] / 1e9, rel=1e-9)
+            assert r["write_gbps"] == pytest.approx(r["written"] / r["median_s"] / 1e9, rel=1e-9)
         else:
             assert r["reason"], r
     # the NumPy reference always runs: end-to-end and kernel-only, with a roofline at N = 1000
@@ -59,8 +72,8 @@ def test_json_is_complete_and_sane(tiny_run):
     assert {r["kind"]: r["status"] for r in slerp} == {"e2e": "ok", "kernel": "ok"}
     for r in slerp:
         assert r["bytes"] == 52 * r["elements"]  # STREAM bytes of float32 pairwise slerp
-        assert r["roofline_kind"] == "copy" and r["roofline_gbps"] > 0
-        assert 0 < r["fraction"] < 5
+        assert r["roofline_kind"] == "copy" and _finite_positive(r["roofline_gbps"])
+        assert _finite_positive(r["fraction"])
     grid = [r for r in records if r["op"] == "slerp_grid" and r["role"] == "backend" and r.get("fraction")]
     assert grid and all(r["roofline_kind"] == "write" for r in grid)
     # per-call overhead at N = 1 and 100, not interleaved
@@ -72,19 +85,71 @@ def test_json_is_complete_and_sane(tiny_run):
         kernel = [r for r in records if r["runner"] == name and r["kind"] == "kernel" and r["op"] != "interpolate"
                   and r["role"] == "backend"]
         assert kernel and all(r["status"] == "ok" for r in kernel), [r["reason"] for r in kernel if r["status"] != "ok"]
-    # the issue's target table is filled in
-    whats = [t["what"] for t in result["targets"]]
-    assert any(w.startswith("slerp pairwise, best backend") for w in whats)
-    assert any(w.startswith("every backend against SciPy") for w in whats)
+    # the issue's target table is filled in: a row measured (finite, positive) has a verdict, one not
+    # measured says so; whether a target is met is the benchmark's finding, not a test's
+    targets = {t["what"]: t for t in result["targets"]}
+    assert any(w.startswith("slerp pairwise, best backend") for w in targets)
+    assert any(w.startswith("every backend against SciPy") for w in targets)
+    for t in targets.values():
+        assert t["target"] and t["detail"] and t["pass"] in (True, False, None), t
+        assert (t["measured"] is None) == (t["pass"] is None), t
+        assert t["measured"] is None or _finite_positive(t["measured"]), t
+        assert t["kernel_only"] is None or _finite_positive(t["kernel_only"]), t
+    for what in ("slerp pairwise, best backend", "slerp grid N×M (M = 8)"):  # the NumPy reference always runs
+        assert targets[what]["measured"] is not None, targets[what]
+
+
+def test_rooflines_and_fractions_follow_the_stated_convention(tiny_run):
+    """Each measured group (op, size) has a copy or write roofline, and every fraction is of it.
+
+    The convention the JSON states: a fraction is of the best copy of the same byte
+    count (pairwise ops) or of the best pure write of the same output bytes (grid
+    ops), measured at the same size in the same run.
+    """
+    out, _ = tiny_run
+    result = json.loads((out / "ci.json").read_text())
+    records = [r for r in result["records"] if not r["overhead"]]
+    groups = {}
+    for r in records:
+        groups.setdefault((r["op"], r["dtype"], r["size"]), []).append(r)
+    assert {op for op, _, _ in groups} == set(bench.OPS)
+    fractions = 0
+    for (op, _, _), recs in groups.items():
+        role = "write" if op in bench.GRID_OPS else "copy"
+        roofs = [r for r in recs if r["role"] == role and r["status"] == "ok"]
+        assert roofs, f"{op}: no {role} roofline measured"
+        best = max(roofs, key=lambda r: r["gbps"])
+        for r in recs:
+            if r["role"] not in ("backend", "peer") or r["status"] != "ok":
+                continue
+            assert r["roofline_kind"] == role and r["roofline_by"] == best["runner"], r
+            assert r["roofline_gbps"] == pytest.approx(best["gbps"], rel=1e-12)
+            moved = r["write_gbps"] if role == "write" else r["gbps"]
+            assert _finite_positive(r["fraction"]), r
+            assert r["fraction"] == pytest.approx(moved / best["gbps"], rel=1e-9)
+            per = r["written"] if role == "write" else r["bytes"]
+            assert r["roofline_rate"] == pytest.approx(best["gbps"] * 1e9 * r["elements"] / per, rel=1e-9)
+            fractions += 1
+    assert fractions > 0
 
 
 def test_markdown_has_the_tables(tiny_run):
     out, _ = tiny_run
     md = (out / "ci.md").read_text()
+    result = json.loads((out / "ci.json").read_text())
     for heading in ("## Targets", "## All ops at N = 1,000, float32", "## Per-call overhead"):
         assert heading in md
     assert "| slerp pairwise, best backend | ≥ 0.8 of roofline |" in md
     assert "STREAM" in md
+    lines = md.splitlines()
+    for t in result["targets"]:  # one row per target, with its verdict
+        row = [line for line in lines if line.startswith(f"| {t['what']} | {t['target']} |")]
+        assert len(row) == 1, t["what"]
+        verdict = "–" if t["pass"] is None else ("**pass**" if t["pass"] else "**fail**")
+        assert row[0].endswith(f"| {verdict} | {t['detail']} |"), row[0]
+    table = lines[lines.index("## All ops at N = 1,000, float32"):]
+    for title in {r["title"] for r in result["records"] if r["size"] == 1000}:  # a row per op in the size table
+        assert any(line.startswith(f"| {title} |") for line in table), title
 
 
 def test_png_is_a_picture(tiny_run):

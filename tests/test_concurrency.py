@@ -23,15 +23,11 @@ import numpy as np
 import pytest
 
 import quatpose
-from quatpose import _backends as registry
+
+from conftest import backend_or_skip, runnable_kernel_backends, supported_dtypes
 
 THREADS = 8
 CALLS_PER_THREAD = 20
-
-
-def _supported(backend: str) -> list[np.dtype]:
-    module, device = registry.resolve(backend, np.dtype(np.float32), 1)
-    return [np.dtype(d) for d in (np.float32, np.float64) if module.supports_dtype(device, np.dtype(d))]
 
 
 def _job(backend: str, dtypes: list[np.dtype], i: int):
@@ -77,7 +73,7 @@ def _same(a, b) -> bool:
 
 
 def test_threads_match_sequential(any_backend):
-    dtypes = _supported(any_backend)
+    dtypes = supported_dtypes(any_backend)
     calls = range(THREADS * CALLS_PER_THREAD)
     sequential = [_job(any_backend, dtypes, i) for i in calls]
     with ThreadPoolExecutor(THREADS) as pool:
@@ -90,8 +86,8 @@ def test_threads_match_sequential(any_backend):
 
 def test_threads_on_all_backends_at_once():
     """Threads using different backends at the same time (and "auto") do not disturb each other."""
-    names = ["numpy"] + [b for b in ("warp", "opencl", "drjit") if b in quatpose.backends()] + ["auto"]
-    dtypes = {b: (_supported(b) if b != "auto" else [np.dtype(np.float32)]) for b in names}
+    names = ["numpy"] + runnable_kernel_backends() + ["auto"]  # under CI a missing backend fails
+    dtypes = {b: (supported_dtypes(b) if b != "auto" else [np.dtype(np.float32)]) for b in names}
     calls = [(names[i % len(names)], i) for i in range(THREADS * 10)]
     sequential = [_job(b, dtypes[b], i) for b, i in calls]
     with ThreadPoolExecutor(THREADS) as pool:
@@ -127,8 +123,8 @@ FIRST_USE = textwrap.dedent("""
 
 def test_first_use_from_many_threads():
     """8 threads open, build and trace every backend for the first time at once, in a fresh interpreter."""
-    names = ["numpy"] + [b for b in ("warp", "opencl", "drjit")
-                         if b in quatpose.backends() and np.dtype(np.float64) in _supported(b)]
+    # under CI a missing backend fails; one whose device has no float64 (the script uses both) is left out
+    names = ["numpy"] + [b for b in runnable_kernel_backends() if np.dtype(np.float64) in supported_dtypes(b)]
     proc = subprocess.run([sys.executable, "-c", FIRST_USE, ",".join(names)], capture_output=True, text=True,
                           timeout=300, env={**os.environ, "PYTHONFAULTHANDLER": "1"})
     assert proc.returncode == 0, (proc.stdout + proc.stderr)[-3000:]
@@ -160,8 +156,7 @@ DETERMINISM_OPS = {
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 def test_bit_identical_across_calls_copies_and_batch_positions(any_backend, dtype):
-    if np.dtype(dtype) not in _supported(any_backend):
-        pytest.skip(f"{any_backend} has no {np.dtype(dtype).name}")
+    backend_or_skip(any_backend, dtype)
     n = 4099
     q0, q1, t = _inputs(dtype, n, seed=7)
     for name, op in DETERMINISM_OPS.items():

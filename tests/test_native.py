@@ -1,6 +1,6 @@
 """Native arrays: a framework's arrays in, the same kind out, on the same device (quatpose._native).
 
-Per framework (skipped with the reason where it cannot run): results are of the
+Per framework (skipped with the reason where it cannot run; under CI a CPU one fails): results are of the
 input's kind and device and equal the NumPy path's; batch shapes; the error
 messages (shape, mixed frameworks, conflicting ``backend=``, bad elements);
 no host round trip.  Torch (CPU) tensors are viewed and handed back zero-copy.
@@ -19,7 +19,7 @@ import quatpose
 from quatpose import _backends as registry
 from quatpose import _native
 
-from conftest import backend_or_skip
+from conftest import backend_or_skip, runnable_kernel_backends
 
 
 @dataclass
@@ -35,13 +35,9 @@ class Framework:
 
 
 def _warp(device: str) -> Framework:
-    backend_or_skip("warp")
+    backend_or_skip(f"warp:{device}", gpu=device != "cpu")  # warp:cpu missing under CI fails
     import warp as wp
 
-    try:
-        registry.resolve(f"warp:{device}", np.dtype(np.float32), 1)
-    except ValueError as exc:
-        pytest.skip(f"warp:{device} cannot run here: {exc}")
     return Framework(f"warp:{device}", lambda a: wp.array(a, dtype=wp.dtype_from_numpy(a.dtype), device=device),
                      lambda x: x.numpy(), lambda x: isinstance(x, wp.array) and str(x.device) == device,
                      host=device == "cpu", zero_dim=False, max_ndim=4)
@@ -64,13 +60,9 @@ def _opencl() -> Framework:
 
 
 def _drjit(kind: str) -> Framework:
-    backend_or_skip("drjit")
+    backend_or_skip(f"drjit:{kind}", gpu=kind != "llvm")  # drjit:llvm missing under CI fails
     import drjit as dr
 
-    try:
-        registry.resolve(f"drjit:{kind}", np.dtype(np.float32), 1)
-    except ValueError as exc:
-        pytest.skip(f"drjit:{kind} cannot run here: {exc}")
     module = __import__(f"drjit.{kind}", fromlist=["TensorXf"])
 
     def make(a):
@@ -86,10 +78,7 @@ def _torch(device: str) -> Framework:
     if device == "cuda":
         if not torch.cuda.is_available():
             pytest.skip("torch has no CUDA device here")
-        try:
-            registry.resolve("warp:cuda:0", np.dtype(np.float32), 1)
-        except ValueError as exc:
-            pytest.skip(f"torch CUDA tensors run through Warp CUDA, which cannot run here: {exc}")
+        backend_or_skip("warp:cuda:0", gpu=True)  # torch CUDA tensors run through Warp CUDA
     return Framework(f"torch:{device}", lambda a: torch.from_numpy(np.array(a)).to(device),
                      lambda x: x.cpu().numpy(), lambda x: isinstance(x, torch.Tensor) and x.device.type == device,
                      host=device == "cpu", numpy_path=device == "cpu")
@@ -258,7 +247,8 @@ def test_mixing_two_frameworks_is_refused():
 def test_broadcasting_native_arrays_is_refused_except_size_one_parameters(fw):
     q = quatpose.random((3,), np.float32, seed=1)
     if fw.numpy_path:  # NumPy views: NumPy's broadcasting
-        np.testing.assert_array_equal(fw.numpy(quatpose.multiply(fw.make(q[:1]), fw.make(q))), quatpose.multiply(q[:1], q))
+        np.testing.assert_array_equal(fw.numpy(quatpose.multiply(fw.make(q[:1]), fw.make(q))),
+                                      quatpose.multiply(q[:1], q, backend="numpy"))
     else:
         with pytest.raises(ValueError, match=r"`a` has batch shape \(1,\) but the batch is \(3,\); .* are not "
                                              r"broadcast .*broadcast `a` on its device first"):
@@ -277,11 +267,10 @@ def test_explicit_backend(fw, monkeypatch):
         for backend in ("auto", own):
             assert fw.is_native(quatpose.normalize(nq, backend=backend))
     if fw.host:  # host memory: another backend runs on a zero-copy view, result handed back as the same kind
-        for backend in ("numpy", *(b for b in ("warp", "opencl", "drjit") if b != own)):
-            if backend in quatpose.backends():
-                out = quatpose.normalize(nq, backend=backend)
-                assert fw.is_native(out)
-                np.testing.assert_allclose(fw.numpy(out), quatpose.normalize(q), atol=1e-6)
+        for backend in ("numpy", *(b for b in runnable_kernel_backends() if b != own)):  # CI: all must run
+            out = quatpose.normalize(nq, backend=backend)
+            assert fw.is_native(out)
+            np.testing.assert_allclose(fw.numpy(out), quatpose.normalize(q, backend="numpy"), atol=1e-6)
     else:
         with pytest.raises(ValueError, match=r"backend='numpy' cannot run on .* arrays without copying them through "
                                              r"host memory; use backend='auto'"):
@@ -368,7 +357,7 @@ def test_host_only_steps(fw):
         assert fw.is_native(quatpose.from_matrix(fw.make(frame * 1.01), orthonormalize=True))
         out = quatpose.from_frame(fw.make(frame[..., 0]), fw.make(frame[..., 1]))
         assert fw.is_native(out)
-        np.testing.assert_allclose(fw.numpy(out), quatpose.from_matrix(frame), atol=1e-12)
+        np.testing.assert_allclose(fw.numpy(out), quatpose.from_matrix(frame, backend="numpy"), atol=1e-12)
     else:
         with pytest.raises(ValueError, match=r"Expected `matrix` to have shape \(\.\.\., 3, 3\), got \(3, 4, 4\); "
                                              r"pass the 3×3 blocks"):
@@ -497,8 +486,10 @@ def test_warp_vector_dtypes_are_read_as_their_scalars():
     q = quatpose.random((5,), np.float32, seed=1)
     out = quatpose.to_matrix(wp.array(q, dtype=wp.quat, device="cpu"))
     assert isinstance(out, wp.array) and out.shape == (5, 3, 3)
-    m = wp.array(quatpose.to_matrix(q), dtype=wp.mat33, device="cpu")
-    np.testing.assert_allclose(quatpose.from_matrix(m).numpy(), quatpose.from_matrix(quatpose.to_matrix(q)), atol=1e-6)
+    want = quatpose.to_matrix(q, backend="numpy")
+    np.testing.assert_allclose(out.numpy(), want, rtol=0, atol=1e-6)
+    m = wp.array(want, dtype=wp.mat33, device="cpu")
+    np.testing.assert_allclose(quatpose.from_matrix(m).numpy(), quatpose.from_matrix(want, backend="numpy"), atol=1e-6)
 
 
 # ------------------------------------------------------------------------------------------- torch (DLPack)
@@ -517,7 +508,7 @@ def test_torch_cpu_tensors_are_viewed_and_handed_back_without_copies(monkeypatch
         assert view.ctypes.data == tensor.data_ptr() and np.shares_memory(view, tensor.numpy())
     (array, tensor), = results  # the result: a tensor over the NumPy result's memory
     assert tensor is out and out.data_ptr() == array.ctypes.data
-    np.testing.assert_array_equal(out.numpy(), quatpose.slerp(q.numpy(), q.flip(0).numpy(), 0.25))
+    np.testing.assert_array_equal(out.numpy(), quatpose.slerp(q.numpy(), q.flip(0).numpy(), 0.25, backend="numpy"))
 
 
 def test_torch_dtypes_and_errors():

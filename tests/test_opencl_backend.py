@@ -2,7 +2,7 @@
 caches, BadInput indices, the GPU (one element per work-item, copy in/out) layout.
 
 The op-by-op accuracy is the conformance suite's job; here only what is particular to
-this backend.  Everything skips when PyOpenCL or a working OpenCL device is missing.
+this backend.  Everything skips when no working OpenCL device is there (fails under CI).
 """
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import pytest
 
 import pyopencl as cl  # a dependency of quatpose: missing means a broken install, not a skip
 
-from conftest import REQUIRE_ALL
+from conftest import backend_or_skip
 from quatpose import reference as R
 from quatpose._backends import BackendUnavailable, BadInput
 from quatpose._backends import opencl as ob
@@ -21,12 +21,8 @@ from quatpose._backends import opencl as ob
 
 @pytest.fixture(scope="module")
 def dev():
-    try:
-        return ob.open_device(None)
-    except BackendUnavailable as exc:
-        if REQUIRE_ALL:
-            pytest.fail(f"no usable OpenCL device under CI: {exc}")
-        pytest.skip(f"no usable OpenCL device: {exc}")
+    backend_or_skip("opencl")  # skipped with the reason; under CI it fails
+    return ob.open_device(None)  # a device of the tests' own, not the registry's cached one
 
 
 @pytest.fixture(autouse=True)

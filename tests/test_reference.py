@@ -18,13 +18,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
+from scipy.spatial.transform import Rotation  # a test dependency: missing means a broken install, not a skip
 
 from quatpose import _edge_cases as E
 from quatpose import reference as ref
 from quatpose._backends import _table
 from quatpose._backends._table import BackendUnavailable, BadInput, euler_axes
-
-Rotation = pytest.importorskip("scipy.spatial.transform").Rotation
 
 N_RANDOM = 100_000
 TOL = 1e-14  # the differential bar against SciPy / longdouble
@@ -56,6 +55,16 @@ def ld_unit(q):
     m = np.max(np.abs(q), axis=1, keepdims=True)
     u = q / m
     return u / np.sqrt(np.sum(u * u, axis=1, keepdims=True))
+
+
+def hamilton_ld(a, b):
+    """The Hamilton product a b of (x, y, z, w) quaternions, written out in longdouble (not the reference's code)."""
+    ax, ay, az, aw = np.asarray(a, LD).T
+    bx, by, bz, bw = np.asarray(b, LD).T
+    return np.stack([aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw,
+                     aw * bw - ax * bx - ay * by - az * bz], axis=1)
 
 
 def angdiff(x, y):
@@ -300,9 +309,9 @@ def test_multiply_vs_scipy(rand, corpus):
     cb = ca[np.random.default_rng(0).permutation(len(ca))]
     expect = (Rotation.from_quat(ca) * Rotation.from_quat(cb)).as_quat(canonical=False)
     assert np.abs(ref.multiply(None, ca, cb) - expect).max() <= TOL
-    # non-unit: exact bilinear product in longdouble, relative to |a||b|
+    # non-unit: the Hamilton product written out independently, in 80-bit longdouble, relative to |a||b|
     a, b = a * rand["scale"], b / rand["scale"][::-1]
-    prod = np.array(ref.multiply(None, a.astype(LD), b.astype(LD)))  # same formula, 80-bit arithmetic
+    prod = hamilton_ld(a, b)
     scale = (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1))[:, None]
     assert np.max(np.abs(ref.multiply(None, a, b) - prod) / scale) <= 1e-15
 
@@ -914,16 +923,7 @@ def test_edge_corpus_is_deterministic_and_complete():
     assert E.vectors().shape[1] == 3
 
 
-# ----------------------------------------------------------------------------- public API (if present)
-
-
-def _public(name):
-    import quatpose
-
-    f = getattr(quatpose, name, None)
-    if f is None:
-        pytest.skip(f"quatpose.{name} is not there yet")
-    return f
+# ----------------------------------------------------------------------------- public API
 
 
 @pytest.mark.parametrize("shape", [(), (1,), (3, 1, 2, 1)])
@@ -931,7 +931,6 @@ def test_public_api_shapes(shape):
     """The public layer on backend="numpy" reshapes the reference's flat results, nothing more."""
     import quatpose
 
-    _public("multiply")
     n = int(np.prod(shape))
     a = ref.random(shape, seed=1)
     b = ref.random(shape, seed=2) * 3
@@ -955,7 +954,6 @@ def test_public_api_shapes(shape):
 def test_public_api_bad_input_and_grid():
     import quatpose
 
-    _public("slerp")
     q = ref.random((3, 1, 2, 1), seed=4)
     q[2, 0, 1, 0] = 0.0  # flat index 5
     with pytest.raises(ValueError, match="index 5"):
