@@ -9,7 +9,6 @@ CPU blocks (and several chunks) are bad; the host chunking of huge batches.
 """
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 import threading
@@ -19,6 +18,7 @@ import pytest
 
 import warp as wp  # a dependency of quatpose: missing means a broken install, not a skip
 
+from conftest import backend_or_skip
 from quatpose import reference as ref
 from quatpose._backends import BackendUnavailable, BadInput
 from quatpose._backends import warp as W
@@ -28,12 +28,8 @@ DTYPES = (np.float32, np.float64)
 
 @pytest.fixture(scope="module")
 def cpu():
-    try:
-        return W.open_device("cpu")
-    except BackendUnavailable as exc:
-        if os.environ.get("CI"):
-            pytest.fail(f"warp:cpu cannot run under CI: {exc}")
-        pytest.skip(f"warp:cpu cannot run here: {exc}")
+    backend_or_skip("warp:cpu")  # skipped with the reason; under CI it fails
+    return W.open_device("cpu")
 
 
 def _quats(n, dtype, seed=0):
@@ -147,15 +143,17 @@ def test_public_api_reports_an_unusable_device():
 
 @pytest.mark.skipif(not wp.is_cuda_available(), reason="no CUDA device")
 @pytest.mark.parametrize("dtype", DTYPES)
-def test_cuda_matches_cpu(cpu, dtype):
+def test_cuda_follows_the_reference(dtype):
+    """The CUDA kernels against the float64 NumPy reference (as every kernel is tested), and the bad index."""
     gpu = W.open_device("cuda")
     q0, q1 = _quats(5000, dtype, 6), _quats(5000, dtype, 7)
     t = np.linspace(-0.5, 1.5, 5000).astype(dtype)
+    up = lambda x: x.astype(np.float64)  # noqa: E731
     tol = 1e-6 if dtype == np.float32 else 1e-12
-    assert np.abs(W.slerp(gpu, q0, q1, t, check=True) - W.slerp(cpu, q0, q1, t, check=True)).max() <= tol
-    assert np.abs(W.to_matrix(gpu, q0, check=True) - W.to_matrix(cpu, q0, check=True)).max() <= tol
+    assert np.abs(W.slerp(gpu, q0, q1, t, check=True) - ref.slerp(None, up(q0), up(q1), up(t))).max() <= tol
+    assert np.abs(W.to_matrix(gpu, q0, check=True) - ref.to_matrix(None, up(q0))).max() <= tol
     grid = W.slerp_grid(gpu, q0[:100], q1[:100], t[:33].copy(), check=True)
-    assert np.abs(grid - W.slerp_grid(cpu, q0[:100], q1[:100], t[:33].copy(), check=True)).max() <= tol
+    assert np.abs(grid - ref.slerp_grid(None, up(q0[:100]), up(q1[:100]), up(t[:33]))).max() <= tol
     q0[[4000, 77, 2222]] = 0.0
     with pytest.raises(BadInput) as info:
         W.slerp(gpu, q0, q1, t, check=True)
