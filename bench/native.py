@@ -231,6 +231,12 @@ class WarpAdapter:
             def run():
                 one()
                 sync()
+        elif self.dev.is_cpu:  # slices the backend ran on its CPU threads: replayed the same way
+            pool = self.module._executor(self.module.cpu_threads())
+
+            def run():
+                for done in [pool.submit(c) for c in cmds]:
+                    done.result()
         else:
             def run():
                 for c in cmds:

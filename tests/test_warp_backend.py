@@ -5,10 +5,12 @@ backend prints no banner; op calls never compile or reload the kernel module;
 float64 works (and follows the reference bit for bit where the docs say so);
 device strings are parsed and unknown devices refused with a reason; the
 bad-index flag gives the smallest bad index when several elements of several
-CPU blocks (and several chunks) are bad; the host chunking of huge batches.
+CPU blocks (and several chunks) are bad; the host chunking of huge batches;
+large CPU batches split over threads give the one-launch results.
 """
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import threading
@@ -304,3 +306,65 @@ def test_read_only_inputs_are_used_in_place_and_left_alone(cpu):
     out = W.normalize(cpu, q, check=True)
     assert np.array_equal(q, keep) and not np.shares_memory(out, q)
     assert np.array_equal(out, W.normalize(cpu, keep, check=True))
+
+
+# ----------------------------------------------------------------------------------
+# large CPU launches split over threads
+
+
+@pytest.fixture
+def split(monkeypatch):
+    """Split from 2 * 1024 outputs on, over 3 threads (more slices than this machine has cores)."""
+    monkeypatch.setattr(W, "PARALLEL_MIN_ELEMENTS", 1024)
+    monkeypatch.setenv(W.ENV_THREADS, "3")
+    assert W.cpu_threads() == 3
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_threaded_launches_equal_one_launch(cpu, split, monkeypatch, dtype):
+    """The slices give bit for bit what one launch gives, and that matches the reference."""
+    n = 10_001
+    q0, q1 = _quats(n, dtype, 1), _quats(n, dtype, 2)
+    t = np.random.default_rng(3).random(n).astype(dtype)
+    v = np.random.default_rng(4).normal(size=(n, 3)).astype(dtype)
+    times = np.linspace(0, 1, 7, dtype=dtype)
+    calls = {"slerp": lambda: W.slerp(cpu, q0, q1, t),
+             "rotate": lambda: W.rotate(cpu, q0, v),
+             "grid": lambda: W.slerp_grid(cpu, q0[:400], q1[:400], times)}  # 2800 outputs: split by pairs
+    launches = []
+    real = W._launch_chunk
+    monkeypatch.setattr(W, "_launch_chunk", lambda *a: launches.append(a[2]) or real(*a))
+    split_results = {k: f() for k, f in calls.items()}
+    assert sorted(launches) == sorted([4096, 4096, 1809] * 2 + [147, 147, 106])  # slices of 4 CPU blocks / 147 pairs
+    monkeypatch.setenv(W.ENV_THREADS, "1")
+    for name, f in calls.items():
+        assert np.array_equal(split_results[name], f()), name
+    want = ref.slerp(None, q0.astype(np.float64), q1.astype(np.float64), t.astype(np.float64))
+    assert np.abs(split_results["slerp"] - want).max() <= (1e-6 if dtype == np.float32 else 1e-12)
+
+
+def test_threaded_launches_report_the_smallest_bad_index(cpu, split):
+    """Bad elements in several slices: the smallest index wins whichever slice finishes first."""
+    n = 9_000  # slices of 3072: [0, 3072), [3072, 6144), [6144, 9000)
+    q = _quats(n, np.float32)
+    for bad in ([8000, 4000], [8999, 6144], [3071, 3072, 7000], [5]):
+        qb = q.copy()
+        qb[bad] = 0.0
+        with pytest.raises(BadInput) as info:
+            W.normalize(cpu, qb, check=True)
+        assert info.value.index == min(bad)
+        out = W.normalize(cpu, qb, check=False)
+        assert np.isnan(out[bad]).all() and np.isfinite(np.delete(out, bad, axis=0)).all()
+    with pytest.raises(BadInput) as info:
+        W.slerp_grid(cpu, q[:700], np.where(np.arange(700)[:, None] >= 650, 0.0, q[:700]).astype(np.float32),
+                     np.linspace(0, 1, 5, dtype=np.float32), check=True)
+    assert info.value.index == 650
+
+
+def test_thread_count_comes_from_the_environment(monkeypatch):
+    for value, want in (("4", 4), ("1", 1)):
+        monkeypatch.setenv(W.ENV_THREADS, value)
+        assert W.cpu_threads() == want
+    for value in ("0", "junk", ""):
+        monkeypatch.setenv(W.ENV_THREADS, value)
+        assert W.cpu_threads() == len(os.sched_getaffinity(0))

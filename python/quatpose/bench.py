@@ -479,6 +479,26 @@ def e2e_call(op: str, inputs: dict, backend: str) -> Callable[[], Any]:
     return lambda: qp.interpolate(I["q0"], I["q1"], t=I["t"], p0=I["p0"], p1=I["p1"], backend=backend)
 
 
+WARP_ONE_THREAD = "warp (1 thread)"
+
+
+def _one_warp_thread(fn: Callable[[], Any]) -> Callable[[], Any]:
+    """``fn`` run with the Warp backend's CPU launches on one thread (``QUATPOSE_WARP_THREADS=1``)."""
+    from quatpose._backends import warp as warp_backend
+
+    def run():
+        saved = os.environ.get(warp_backend.ENV_THREADS)
+        os.environ[warp_backend.ENV_THREADS] = "1"
+        try:
+            return fn()
+        finally:
+            if saved is None:
+                del os.environ[warp_backend.ENV_THREADS]
+            else:
+                os.environ[warp_backend.ENV_THREADS] = saved
+    return run
+
+
 def table_call(op: str, inputs: dict, dtype) -> tuple[str, tuple, dict] | None:
     """(function-table op, args, kwargs) of the kernel the public op runs; None for host compositions."""
     import quatpose as qp
@@ -872,6 +892,10 @@ class Harness:
             desc = self.backends[base].get("device", "")
             spec = self.spec_of(name)
             add(base, "backend", "e2e", base, lambda: e2e_call(op, inputs, spec), desc, need=2 * nbytes)
+            if base == "warp" and op == "slerp" and not cfg.gpu and not overhead:
+                # the issue's Warp target is for one CPU thread, like the wp.quat_slerp it is compared with
+                add(WARP_ONE_THREAD, "backend", "e2e", base, lambda: _one_warp_thread(e2e_call(op, inputs, spec)),
+                    desc.replace(f"{module.cpu_threads()} threads", "1 thread"), need=2 * nbytes)
             if call is None:
                 c = add(base, "backend", "kernel", base, lambda: None)
                 c.status, c.reason, c.fn = "skipped", "host composition (slerp grid + NumPy positions): end-to-end only", None
@@ -1126,12 +1150,13 @@ def targets(result: dict) -> list[dict]:
                  [one("slerp", "drjit", kind="kernel")], T_DRJIT)
         frac_row("slerp pairwise, OpenCL on PoCL", f"≥ {T_OPENCL} of roofline", [one("slerp", "opencl")],
                  [one("slerp", "opencl", kind="kernel")], T_OPENCL)
-        w, wk, b = one("slerp", "warp"), one("slerp", "warp", kind="kernel"), one("slerp", "wp.quat_slerp", "peer", "kernel")
+        w, b = one("slerp", WARP_ONE_THREAD), one("slerp", "wp.quat_slerp", "peer", "kernel")
         if w and b:
+            threaded = one("slerp", "warp")
             row("slerp pairwise, Warp CPU (one thread)", f"≥ {T_WARP_VS_BUILTIN:g}× wp.quat_slerp",
                 w["rate"] / b["rate"], w["rate"] / b["rate"] >= T_WARP_VS_BUILTIN,
-                f"warp {w['rate'] / 1e6:.1f} M/s vs wp.quat_slerp kernel {b['rate'] / 1e6:.1f} M/s",
-                (wk["rate"] / b["rate"]) if wk else None)
+                f"warp on 1 thread {w['rate'] / 1e6:.1f} M/s vs wp.quat_slerp kernel {b['rate'] / 1e6:.1f} M/s"
+                + (f" (warp on all CPUs: {threaded['rate'] / 1e6:.1f} M/s)" if threaded else ""))
         else:
             row("slerp pairwise, Warp CPU (one thread)", f"≥ {T_WARP_VS_BUILTIN:g}× wp.quat_slerp", None, None,
                 "not measured")

@@ -17,8 +17,12 @@ per op of :data:`quatpose._backends._table.OPS`, each a few lines around
   device, reset to ``INT32_MAX`` before each launch) and raises
   :class:`BadInput` with the index the kernel left in it.
 
-A call costs about 40-50 µs on the CPU besides the kernel (Warp's array
-wrappers and launch, ~5 µs per array and ~12 µs per launch).
+Large CPU batches are split into one contiguous slice per CPU
+(``QUATPOSE_WARP_THREADS`` overrides the count), launched from a thread pool:
+Warp runs each CPU launch on a single thread, but the call into the compiled
+kernel releases the GIL, so the slices run in parallel (8M float32 slerps on
+2 cores: 1.9x).  A call costs about 40-50 µs on the CPU besides the kernel
+(Warp's array wrappers and launch, ~5 µs per array and ~12 µs per launch).
 
 Importing this module imports Warp but does not initialise it: that happens in
 :func:`open_device`, which runs ``wp.init()`` with Warp's log level raised to
@@ -28,7 +32,9 @@ cache), so no op call compiles or reloads anything.
 """
 from __future__ import annotations
 
+import os
 import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Sequence
 
@@ -148,10 +154,11 @@ def open_device(spec: str | None) -> WarpDevice:
 
 
 def describe(device: WarpDevice) -> str:
-    """``"Warp 1.19.0, cpu (Intel(R) Xeon(R) ...), fp64"`` or ``"Warp 1.19.0, cuda:0 (NVIDIA H100 ..., sm_90), fp64"``."""
+    """``"Warp 1.19.0, cpu (Intel(R) Xeon(R) ..., 2 threads), fp64"`` or ``"Warp 1.19.0, cuda:0 (NVIDIA H100 ..., sm_90), fp64"``."""
     d = device.device
     if device.is_cpu:
-        return f"Warp {wp.config.version}, cpu ({cpu_name()}), fp64"
+        threads = cpu_threads()
+        return f"Warp {wp.config.version}, cpu ({cpu_name()}, {threads} thread{'s' if threads > 1 else ''}), fp64"
     return f"Warp {wp.config.version}, {d.alias} ({d.name}, sm_{d.arch}), fp64"
 
 
@@ -167,6 +174,38 @@ _INDEX_LIMIT = 2**31 - 1
 
 
 _tls = threading.local()  # per-thread bad-index flags, reused from call to call
+
+ENV_THREADS = "QUATPOSE_WARP_THREADS"
+"""Environment variable: threads for Warp CPU launches (default: the CPUs this process may use; 1: Warp's own single thread)."""
+
+#: Smallest slice worth a thread of its own (a launch costs ~12 µs; 64K slerps ~0.6 ms).
+PARALLEL_MIN_ELEMENTS = 1 << 16
+
+_executor_lock = threading.Lock()
+_executors: dict[tuple[int, int], ThreadPoolExecutor] = {}  # by (pid, threads): a forked child gets new threads
+
+
+def cpu_threads() -> int:
+    """How many threads a large Warp CPU launch is split over (``$QUATPOSE_WARP_THREADS``)."""
+    try:
+        wanted = int(os.environ.get(ENV_THREADS, "0"))
+    except ValueError:
+        wanted = 0
+    if wanted >= 1:
+        return wanted
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _executor(threads: int) -> ThreadPoolExecutor:
+    key = (os.getpid(), threads)
+    with _executor_lock:
+        pool = _executors.get(key)
+        if pool is None:
+            pool = _executors[key] = ThreadPoolExecutor(threads, thread_name_prefix="quatpose-warp")
+        return pool
 
 
 def _scalar_type(dtype):
@@ -207,8 +246,9 @@ def _launch(device: WarpDevice, op: str, n: int, inputs: Sequence[np.ndarray], o
     are inputs not split along the batch (slerp_grid's times).  ``params`` are
     the op's scalar parameters after ``n, blk`` (and before ``check``);
     ``check`` is None for kernels without a flag.  Batches whose flat indices
-    would overflow int32 run in chunks, in order, so the first bad index found
-    is the smallest.
+    would overflow int32 run in chunks; on the CPU, batches of NumPy arrays of at
+    least ``2 * PARALLEL_MIN_ELEMENTS`` outputs run as one slice per thread of
+    :func:`cpu_threads`.  The smallest bad index of any chunk is raised.
     """
     if n == 0:
         return
@@ -216,17 +256,34 @@ def _launch(device: WarpDevice, op: str, n: int, inputs: Sequence[np.ndarray], o
     kernel = _KERNELS.INSTANCES[(op, scalar)]
     per_element = max(int(np.prod(a.shape[1:])) for a in (*inputs, *outputs))
     chunk = max(1, _INDEX_LIMIT // per_element - 1)
-    if n <= chunk:
-        bad = _launch_chunk(device, kernel, n, inputs, outputs, params, check, shared, grid_m, scalar)
+    host = device.is_cpu and isinstance((inputs or shared)[0], np.ndarray)
+    threads = cpu_threads() if host else 1
+    per_row = grid_m or 1  # outputs per batch row (a grid row is one pair's times)
+    if threads > 1 and n * per_row >= PARALLEL_MIN_ELEMENTS * 2:
+        # Warp runs a CPU launch on one thread; contiguous slices launched from several Python
+        # threads run in parallel (the ctypes call into the kernel releases the GIL).
+        align = CPU_BLOCK if grid_m is None else 1
+        step = -(-n // (threads * align)) * align
+        chunk = min(chunk, max(step, -(-PARALLEL_MIN_ELEMENTS // per_row)))
+    ranges = [(start, min(n, start + chunk)) for start in range(0, n, chunk)]
+
+    def run(lo_hi):
+        lo, hi = lo_hi
+        whole = lo == 0 and hi == n
+        return _launch_chunk(device, kernel, hi - lo, inputs if whole else [a[lo:hi] for a in inputs],
+                             outputs if whole else [a[lo:hi] for a in outputs], params, check, shared, grid_m, scalar)
+
+    if len(ranges) > 1 and host:
+        found = list(_executor(threads).map(run, ranges))  # every chunk runs; the smallest bad index wins
+    else:
+        found = []
+        for r in ranges:  # in order: the first bad index found is the smallest
+            found.append(run(r))
+            if found[-1] is not None:
+                break
+    for (lo, _), bad in zip(ranges, found):
         if bad is not None:
-            raise BadInput(bad)
-        return
-    for start in range(0, n, chunk):
-        stop = min(n, start + chunk)
-        bad = _launch_chunk(device, kernel, stop - start, [a[start:stop] for a in inputs],
-                            [a[start:stop] for a in outputs], params, check, shared, grid_m, scalar)
-        if bad is not None:
-            raise BadInput(start + bad)
+            raise BadInput(lo + bad)
 
 
 def _launch_chunk(device, kernel, n, inputs, outputs, params, check, shared, grid_m, scalar):
