@@ -237,6 +237,31 @@ def test_partial_blocks(dev, n):
         assert grid.shape == (n, min(n, 5), 4)
 
 
+@pytest.mark.parametrize("m", [32, 33, 7])
+def test_large_grids_with_streaming_stores(dev, m):
+    """Grids of >= 8 MiB take the streaming (non-temporal) stores on aligned rows (m = 32) and
+    ordinary ones elsewhere (odd m: rows start between vectors); both match the reference,
+    including the partial last run of pair groups and NaN rows of bad pairs."""
+    for dt in _dtypes(dev):
+        n = (8 << 20) // (16 * m * np.dtype(dt).itemsize // 4) + 37  # just over 8 MiB of output
+        q0, q1 = _rand_q(n, dt, 1), _rand_q(n, dt, 2)
+        q1[[n - 1, 1000]] = 0.0
+        t = np.linspace(-0.1, 1.1, m).astype(dt)
+        with pytest.raises(BadInput) as info:
+            ob.slerp_grid(dev, q0, q1, t, check=True)
+        assert info.value.index == 1000
+        got = ob.slerp_grid(dev, q0, q1, t)
+        assert got.nbytes >= 8 << 20
+        assert np.isnan(got[[1000, n - 1]]).all()
+        good = np.setdiff1d(np.arange(n), [1000, n - 1])
+        rows = np.concatenate([good[:300], good[-300:], good[:: max(1, n // 500)]])
+        up = lambda x: x.astype(np.float64)  # noqa: E731
+        want = R.slerp_grid(None, up(q0[rows]), up(q1[rows]), up(t))
+        tol = 1e-6 if dt == np.float32 else 1e-12
+        np.testing.assert_allclose(got[rows], want, rtol=0, atol=tol)
+        assert np.isfinite(got[good]).all()
+
+
 def test_gpu_layout_on_this_device(dev):
     """One element per work-item and copy-in/copy-out buffers, as on a GPU."""
     gpu_like = ob.OpenCLDevice(dev.platform_index, dev.device_index, dev.platform, dev.device, vector_width=1)

@@ -171,15 +171,22 @@ QP_INLINE qp_quat qp_ld4(__global const real *p, long e0, long n) {
     return q;
 }
 
+/* the four vectors of VW interleaved (x, y, z, w) rows */
+QP_INLINE void qp_zip4(qp_quat q, realv *o) {
+    realv xz0 = QP_SHUF(q.x, q.z, QP_ZIPLO), xz1 = QP_SHUF(q.x, q.z, QP_ZIPHI);
+    realv yw0 = QP_SHUF(q.y, q.w, QP_ZIPLO), yw1 = QP_SHUF(q.y, q.w, QP_ZIPHI);
+    o[0] = QP_SHUF(xz0, yw0, QP_ZIPLO);
+    o[1] = QP_SHUF(xz0, yw0, QP_ZIPHI);
+    o[2] = QP_SHUF(xz1, yw1, QP_ZIPLO);
+    o[3] = QP_SHUF(xz1, yw1, QP_ZIPHI);
+}
+
 QP_INLINE void qp_st4(__global real *p, long e0, long n, qp_quat q) {
     if (e0 + VW <= n) {
         __global real *b = p + e0 * 4;
-        realv xz0 = QP_SHUF(q.x, q.z, QP_ZIPLO), xz1 = QP_SHUF(q.x, q.z, QP_ZIPHI);
-        realv yw0 = QP_SHUF(q.y, q.w, QP_ZIPLO), yw1 = QP_SHUF(q.y, q.w, QP_ZIPHI);
-        QP_VSTORE(QP_SHUF(xz0, yw0, QP_ZIPLO), 0, b);
-        QP_VSTORE(QP_SHUF(xz0, yw0, QP_ZIPHI), 1, b);
-        QP_VSTORE(QP_SHUF(xz1, yw1, QP_ZIPLO), 2, b);
-        QP_VSTORE(QP_SHUF(xz1, yw1, QP_ZIPHI), 3, b);
+        realv o[4];
+        qp_zip4(q, o);
+        for (int k = 0; k < 4; ++k) QP_VSTORE(o[k], k, b);
     } else {
         realv c[4] = {q.x, q.y, q.z, q.w};
         qp_stk(p, 4, e0, n, c);
@@ -201,6 +208,34 @@ QP_INLINE void qp_st4(__global real *p, long e0, long n, qp_quat q) {
 }
 
 #endif
+
+/* Streaming (non-temporal) stores, for large outputs that a kernel only writes: they skip
+ * the read-for-ownership that an ordinary store pays for every output cache line, which
+ * is half the memory traffic of a write-only kernel (slerp grid, 8M float32 outputs on 2
+ * cores: 0.8 -> 1.9 G outputs/s).  x86 CPUs through clang (PoCL) only, and only for
+ * vector-aligned rows (else an ordinary store).  They are weakly ordered: a work-item
+ * that issued any ends with qp_stream_fence(), so the results are visible to whoever
+ * sees the kernel finish. */
+#if VW > 1 && defined(__clang__) && defined(__x86_64__) && (VW == 4 || VW == 8 || VW == 16)
+QP_INLINE void qp_st4_stream(__global real *p, long e0, long n, qp_quat q) {
+    __global realv *a = (__global realv *)(p + e0 * 4);
+    if (e0 + VW <= n && (((ulong)a) & (sizeof(realv) - 1)) == 0) {
+        realv o[4];
+        qp_zip4(q, o);
+        for (int k = 0; k < 4; ++k) __builtin_nontemporal_store(o[k], a + k);
+    } else {
+        qp_st4(p, e0, n, q);
+    }
+}
+
+QP_INLINE void qp_stream_fence(void) { __builtin_ia32_sfence(); }
+#else
+#define qp_st4_stream qp_st4
+QP_INLINE void qp_stream_fence(void) {}
+#endif
+
+/* outputs from which streaming stores pay (smaller ones may still be in cache when read) */
+#define QP_STREAM_MIN_BYTES (8L << 20)
 
 QP_INLINE qp_vec3 qp_ld3(__global const real *p, long e0, long n) {
     realv c[3];
@@ -693,38 +728,24 @@ __kernel void qp_slerp(long n, __global const real *q0, __global const real *q1,
 /* out[a, b] = slerp(q0[a], q1[a], t[b]), (n, m, 4); the reported bad index is the pair a.
  * VW == 1: one output per work-item over the flat index a m + b, the pair's units and
  * angle computed by each.  VW > 1: a 2-D range, dimension 0 over super-blocks of
- * QP_SLERP_BLOCKS * VW times, dimension 1 over groups of VW pairs: the per-pair setup
- * (normalization, hemisphere, angle, 1 / sinc) runs once for VW pairs side by side in
- * the lanes (pair a0 + l in lane l; clamped past n), then each pair's lane is broadcast
- * and only the weights and the mix run per output, VW times per vector. */
-__kernel void qp_slerp_grid(long n, long m, __global const real *q0, __global const real *q1, __global const real *t,
-                            __global real *out, __global int *bad, int check) {
-#if VW == 1
-    long o = get_global_id(0);
-    if (o >= n * m) return;
-    long pair = o / m;
-    long j0 = o - pair * m;
-    __global const real *a = q0 + 4 * pair, *b = q1 + 4 * pair;
-    qp_quat pa = {QP_R(a[0]), QP_R(a[1]), QP_R(a[2]), QP_R(a[3])};
-    qp_quat pb = {QP_R(b[0]), QP_R(b[1]), QP_R(b[2]), QP_R(b[3])};
-    qp_slerp_state s;
-    qp_slerp_begin(&s, pa, pb, QP_R(0));
-    qp_slerp_run(&s, 1); /* units, flip, phi (and weights for t = 0, unused) */
-    if (check && QP_ANY(s.bad)) atomic_min(bad, (int)pair);
-    __global real *row = out + 4 * pair * m;
-    realv tt = qp_ld1(t, j0, m), w0, w1;
-    intv far;
-    qp_slerp_weights(tt, s.phi, s.inv_d, &w0, &w1, &far);
-    if (QP_ANY(far)) qp_slerp_weights_far(tt, s.phi, s.inv_d, far, &w0, &w1);
-    qp_st4(row, j0, m, qp_nan_where(s.bad, qp_slerp_mix(s.p, s.r, w0, w1)));
-#else
-    long j0 = get_global_id(0) * (long)(QP_SLERP_BLOCKS * VW);
-    long a0 = get_global_id(1) * (long)VW;
-    if (j0 >= m || a0 >= n) return;
+ * QP_SLERP_BLOCKS * VW times, dimension 1 over runs of QP_GRID_GROUPS groups of VW pairs
+ * (qp_slerp_grid_group per group): long runs of streaming stores per work-item, one fence. */
+#if VW > 1
+#ifndef QP_GRID_GROUPS /* (overridable for experiments; the host assumes this value: _GRID_GROUPS) */
+#define QP_GRID_GROUPS 8
+#endif
+
+/* The VW pairs from a0 at the times of super-block j0: the per-pair setup (normalization,
+ * hemisphere, angle, 1 / sinc) runs once for VW pairs side by side in the lanes (pair
+ * a0 + l in lane l; clamped past n), then each pair's lane is broadcast and only the
+ * weights and the mix run per output, VW times per vector. */
+QP_INLINE void qp_slerp_grid_group(long n, long m, long a0, long j0, __global const real *q0,
+                                   __global const real *q1, __global const real *t, __global real *out,
+                                   __global int *bad, int check, int stream) {
     qp_slerp_state s;
     qp_slerp_begin(&s, qp_ld4(q0, a0, n), qp_ld4(q1, a0, n), QP_R(0));
     qp_slerp_run(&s, 1); /* units, flip, phi (and weights for t = 0, unused) of VW pairs */
-    if (check && get_global_id(0) == 0) qp_report(bad, a0, s.bad);
+    if (check && j0 == 0) qp_report(bad, a0, s.bad);
     /* the pairs' lanes, to broadcast from */
     qp_lanes px, py, pz, pw, rx, ry, rz, rw, ph, id;
     qp_ilanes bd;
@@ -747,8 +768,43 @@ __kernel void qp_slerp_grid(long n, long m, __global const real *q0, __global co
             intv far;
             qp_slerp_weights(tt[blk], phi, inv_d, &w0, &w1, &far);
             if (QP_ANY(far)) qp_slerp_weights_far(tt[blk], phi, inv_d, far, &w0, &w1);
-            qp_st4(row, j, m, qp_nan_where(badl, qp_slerp_mix(p, r, w0, w1)));
+            qp_quat o = qp_nan_where(badl, qp_slerp_mix(p, r, w0, w1));
+            if (stream)
+                qp_st4_stream(row, j, m, o);
+            else
+                qp_st4(row, j, m, o);
         }
     }
+}
+#endif
+
+__kernel void qp_slerp_grid(long n, long m, __global const real *q0, __global const real *q1, __global const real *t,
+                            __global real *out, __global int *bad, int check) {
+#if VW == 1
+    long o = get_global_id(0);
+    if (o >= n * m) return;
+    long pair = o / m;
+    long j0 = o - pair * m;
+    __global const real *a = q0 + 4 * pair, *b = q1 + 4 * pair;
+    qp_quat pa = {QP_R(a[0]), QP_R(a[1]), QP_R(a[2]), QP_R(a[3])};
+    qp_quat pb = {QP_R(b[0]), QP_R(b[1]), QP_R(b[2]), QP_R(b[3])};
+    qp_slerp_state s;
+    qp_slerp_begin(&s, pa, pb, QP_R(0));
+    qp_slerp_run(&s, 1); /* units, flip, phi (and weights for t = 0, unused) */
+    if (check && QP_ANY(s.bad)) atomic_min(bad, (int)pair);
+    __global real *row = out + 4 * pair * m;
+    realv tt = qp_ld1(t, j0, m), w0, w1;
+    intv far;
+    qp_slerp_weights(tt, s.phi, s.inv_d, &w0, &w1, &far);
+    if (QP_ANY(far)) qp_slerp_weights_far(tt, s.phi, s.inv_d, far, &w0, &w1);
+    qp_st4(row, j0, m, qp_nan_where(s.bad, qp_slerp_mix(s.p, s.r, w0, w1)));
+#else
+    long j0 = get_global_id(0) * (long)(QP_SLERP_BLOCKS * VW);
+    long a0 = get_global_id(1) * (long)(QP_GRID_GROUPS * VW);
+    if (j0 >= m) return;
+    const int stream = n * m * 4 * (long)sizeof(real) >= QP_STREAM_MIN_BYTES;
+    for (int g = 0; g < QP_GRID_GROUPS && a0 < n; ++g, a0 += VW)
+        qp_slerp_grid_group(n, m, a0, j0, q0, q1, t, out, bad, check, stream);
+    if (stream) qp_stream_fence();
 #endif
 }

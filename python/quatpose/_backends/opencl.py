@@ -489,6 +489,10 @@ def _slerp_blocks(device, dtype) -> int:
     return 2 if device.vector_width(dtype) > 1 else 1
 
 
+_GRID_GROUPS = 8
+"""Groups of VW pairs per work-item of the vectorized slerp grid kernel (QP_GRID_GROUPS in quatpose.cl)."""
+
+
 def _slerp_chunk_blocks(device, dtype) -> int:
     """Vector blocks per work-item of the pairwise slerp kernel (QP_SLERP_CHUNK * QP_PAIR_BLOCKS)."""
     return 32 if device.vector_width(dtype) > 1 else 1
@@ -600,7 +604,7 @@ def slerp_grid(device, q0, q1, t, check=False):
             grid = ((-(-(n * m) // local) * local,), (local,))
         else:
             blocks = -(-m // (vw * _slerp_blocks(device, q0.dtype)))  # time super-blocks
-            groups = -(-n // vw)  # groups of vw pairs (one per lane)
+            groups = -(-n // (vw * _GRID_GROUPS))  # runs of groups of vw pairs (one pair per lane)
             if blocks >= 8:
                 grid = ((-(-blocks // 8) * 8, groups), (8, 1))
             else:
