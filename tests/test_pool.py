@@ -89,7 +89,9 @@ def test_freed_memory_kept_is_bounded_by_the_limit():
 
 def test_environment_variable_sets_the_limit():
     code = "from quatpose._backends import _pool; print(_pool._POOL.limit)"
-    for value, want in (("0", 0), ("1.5", 3 << 19), ("junk", 256 << 20)):
+    default = _pool.default_limit()
+    assert 256 << 20 <= default <= 1 << 30
+    for value, want in (("0", 0), ("1.5", 3 << 19), ("junk", default), ("", default)):
         env = dict(os.environ, **{_pool.ENV_POOL: value})
         out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
         assert int(out.stdout.strip()) == want

@@ -17,7 +17,8 @@ import weakref
 import numpy as np
 
 ENV_POOL = "QUATPOSE_POOL_MB"
-"""Environment variable: the most MiB of freed result memory the pool keeps (default 256; 0: no pool)."""
+"""Environment variable: the most MiB of freed result memory the pool keeps (0: no pool; default
+:func:`default_limit`)."""
 
 MIN_BYTES = 4 << 20
 """Results below this size are plain ``np.empty`` (small mappings come from malloc's arenas anyway)."""
@@ -92,12 +93,21 @@ class OutputPool:
         return out
 
 
+def default_limit() -> int:
+    """1/32 of the machine's memory, between 256 MiB and 1 GiB: room for the results of 8M-element
+    calls (8M rotation matrices are 288 MB in float32) without keeping much of a small machine."""
+    try:
+        total = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):  # not POSIX
+        total = 0
+    return min(1 << 30, max(256 << 20, total // 32))
+
+
 def _limit_from_environment() -> int:
     try:
-        mib = float(os.environ.get(ENV_POOL, "256"))
-    except ValueError:
-        mib = 256.0
-    return int(max(0.0, mib) * (1 << 20))
+        return int(max(0.0, float(os.environ[ENV_POOL])) * (1 << 20))
+    except (KeyError, ValueError):
+        return default_limit()
 
 
 _POOL = OutputPool(_limit_from_environment())
