@@ -38,8 +38,9 @@ AUTO_MIN_BATCH = 64
 AUTO_ORDER: tuple[str, ...] = ("opencl", "drjit:llvm", "warp:cpu")
 """Backends ``"auto"`` tries for NumPy (host) data, fastest first as measured by bench/ on a
 CPU host (bench/results/: OpenCL leads slerp, the slerp grid and multiply at every size from
-10⁵ on; Dr.Jit leads rotate and the matrix conversions at 8·10⁶ by up to 1.5×, but pays a
-~0.4 ms trace per call; Warp's CPU kernels run on one thread).  The CPU devices are named
+10⁵ on; Dr.Jit leads the matrix conversions at 8·10⁶ by up to 1.6×, but pays a ~0.4 ms
+trace per call; Warp's CPU kernels are scalar code, split over the cores by the backend, and
+lead only rotate).  The CPU devices are named
 explicitly: host data copied to a GPU and back for one memory-bound op is slower than running
 on the CPU.  (OpenCL's default device is the first that builds, a GPU when one has an ICD;
 QUATPOSE_OPENCL_DEVICE overrides it.)"""
