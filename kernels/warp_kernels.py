@@ -13,19 +13,23 @@ kernel cache) once per process and device; launching either dtype never
 reloads it.  Helpers that need dtype-specific code (polynomial coefficients,
 the normalization) are overloaded on ``wp.float32`` / ``wp.float64``.
 
-Precision.  Except for the interpolation core of slerp, the kernels compute
-in float64 for float32 input too and round once when storing, following the
-NumPy reference's formulas operation by operation (same order, no FMA: the
-module is built with ``fuse_fp=False``), so float32 results are the
-reference's float64 results rounded (libm aside).  The normalization every op
-uses (``_unit_in``) is, for float64, bitwise the reference's ``u = q /
+Precision.  Except for normalize and the interpolation core of
+slerp, the kernels compute in float64 for float32 input too and round once
+when storing, following the NumPy reference's formulas operation by operation
+(same order, no FMA: the module is built with ``fuse_fp=False``), so float32
+results are the reference's float64 results rounded (libm aside).  The
+normalization (``_unit_in``) is, for float64, bitwise the reference's ``u = q /
 max|q_i|, q̂ = u / sqrt(u·u)`` -- which also makes hemisphere decisions (the
 sign of ``q̂0·q̂1``, down to ~1e-17) agree with it -- and, for float32 input,
 ``q / sqrt(q·q)`` in float64 (no float32 square over- or underflows there),
-one square root and one division instead of eight divisions, equal to the
-reference's after rounding but for rare ties.  slerp normalizes its inputs
-with it (so ``t = 0`` returns exactly ``normalize(q0)``), rounds them to the
-input dtype and interpolates in that dtype (float32 SIMD on the CPU).
+equal to the reference's after rounding but for rare ties.  normalize and
+slerp use ``_unit_in_fast`` instead, the same in float64 but for float32 input
+``q s / sqrt(q s · q s)`` in float32 with an exact power-of-two s that keeps
+the squares in range (~1 ulp per component; float64 arithmetic there cost
+slerp 1.3x), so ``t = 0`` still returns exactly ``normalize(q0)``.
+Hemisphere decisions for float32 input take the sign of the inputs' own dot in
+float64 (exact products: the exact sign).  slerp interpolates in the input
+dtype.
 
 slerp math.  The spec's angle ``phi = 2 atan2(|p - r|, |p + r|)`` is
 evaluated as ``4 atan(|p - r| / (sqrt(|p - r|² + |p + r|²) + |p + r|))``
@@ -153,6 +157,12 @@ def _unit4(q: wp.vec4d):
 
 
 @wp.func
+def _unit_in(a: wp.array(dtype=wp.float64), i: int):
+    """float64 input: bitwise the reference's u = q / max|q_i|, q̂ = u / sqrt(u·u)."""
+    return _unit4(_get4(a, i))
+
+
+@wp.func
 def _unit_in(a: wp.array(dtype=wp.float32), i: int):
     """float32 input: q̂ = q / sqrt(q·q) in float64, where no float32 square overflows or underflows.
 
@@ -171,9 +181,36 @@ def _unit_in(a: wp.array(dtype=wp.float32), i: int):
 
 
 @wp.func
-def _unit_in(a: wp.array(dtype=wp.float64), i: int):
-    """float64 input: bitwise the reference's u = q / max|q_i|, q̂ = u / sqrt(u·u)."""
-    return _unit4(_get4(a, i))
+def _unit_in_fast(a: wp.array(dtype=wp.float32), i: int):
+    """float32 input of normalize and slerp: q̂ = q' / sqrt(q'·q') in float32 (~1 ulp per
+    component, where :func:`_unit_in` is ~0.5 ulp after rounding).
+
+    q' = q s with s = 2^100 where q·q < 2^-100 (tiny and subnormal quaternions) and
+    s = 2^-100 where q·q > 2^100 (huge ones), else 1: exact power-of-two scalings after
+    which no square overflows or underflows, selected without a branch (a branch, or
+    float64 arithmetic for every element, is ~1.3x slower for slerp in this scalar code).
+    """
+    b = 4 * i
+    x = a[b]
+    y = a[b + 1]
+    z = a[b + 2]
+    w = a[b + 3]
+    d = x * x + y * y + z * z + w * w
+    s = wp.where(d < wp.float32(7.888609052210118e-31), wp.float32(1.2676506002282294e30),
+                 wp.where(d > wp.float32(1.2676506002282294e30), wp.float32(7.888609052210118e-31), wp.float32(1.0)))
+    x = x * s
+    y = y * s
+    z = z * s
+    w = w * s
+    d = x * x + y * y + z * z + w * w
+    k = wp.float32(1.0) / wp.sqrt(d)
+    return wp.vec4d(wp.float64(x * k), wp.float64(y * k), wp.float64(z * k), wp.float64(w * k)), _bad_norm2(wp.float64(d))
+
+
+@wp.func
+def _unit_in_fast(a: wp.array(dtype=wp.float64), i: int):
+    """float64 input: :func:`_unit_in` (the reference's rounding)."""
+    return _unit_in(a, i)
 
 
 @wp.func
@@ -350,22 +387,22 @@ def _reduce_pi(x: wp.float64):
 
 
 @wp.func
-def _flip_if_negative(p0: wp.float32, p1: wp.float32, p2: wp.float32, p3: wp.float32,
-                      r0: wp.float32, r1: wp.float32, r2: wp.float32, r3: wp.float32):
-    """-1 if p·r < 0 else 1, the dot of float32 values evaluated in float64 (exact products)."""
-    d = wp.float64(p0) * wp.float64(r0)
-    d = d + wp.float64(p1) * wp.float64(r1)
-    d = d + wp.float64(p2) * wp.float64(r2)
-    d = d + wp.float64(p3) * wp.float64(r3)
-    return wp.where(d < wp.float64(0.0), wp.float32(-1.0), wp.float32(1.0))
+def _opposite(a: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32), i: int, p: wp.vec4d, r: wp.vec4d):
+    """q̂0·q̂1 < 0 (the hemisphere rule) for float32 input: the sign of the inputs' own dot in
+    float64, whose products are exact, so it is the sign of the exact q̂0·q̂1 (positive scaling
+    keeps it), which the float32-rounded units p, r would get wrong for |q̂0·q̂1| ~< 1e-7."""
+    k = 4 * i
+    d = wp.float64(a[k]) * wp.float64(b[k])
+    d = d + wp.float64(a[k + 1]) * wp.float64(b[k + 1])
+    d = d + wp.float64(a[k + 2]) * wp.float64(b[k + 2])
+    d = d + wp.float64(a[k + 3]) * wp.float64(b[k + 3])
+    return d < wp.float64(0.0)
 
 
 @wp.func
-def _flip_if_negative(p0: wp.float64, p1: wp.float64, p2: wp.float64, p3: wp.float64,
-                      r0: wp.float64, r1: wp.float64, r2: wp.float64, r3: wp.float64):
-    """-1 if p·r < 0 else 1, summed left to right (NumPy's ``np.sum(p * r) < 0``)."""
-    d = p0 * r0 + p1 * r1 + p2 * r2 + p3 * r3
-    return wp.where(d < wp.float64(0.0), wp.float64(-1.0), wp.float64(1.0))
+def _opposite(a: wp.array(dtype=wp.float64), b: wp.array(dtype=wp.float64), i: int, p: wp.vec4d, r: wp.vec4d):
+    """float64 input: p·r < 0 on the units, summed as the reference does (its decision bit for bit)."""
+    return _is_negative_dot(p, r)
 
 
 @wp.func
@@ -470,7 +507,7 @@ def normalize_kernel(q: FlatArray, n: int, blk: int, check: int, out: FlatArray,
     end = wp.min(i + blk, n)
     first = int(BIG)
     while i < end:
-        p, bad = _unit_in(q, i)
+        p, bad = _unit_in_fast(q, i)
         _put4(out, i, _nan4(bad, p))
         first = wp.min(first, wp.where(bad, i, BIG))
         i += 1
@@ -822,7 +859,7 @@ def nlerp_kernel(q0: FlatArray, q1: FlatArray, t: FlatArray, n: int, blk: int, c
         p, bad0 = _unit_in(q0, i)
         r, bad1 = _unit_in(q1, i)
         bad = wp.where(bad0, True, bad1)
-        r = wp.where(_is_negative_dot(p, r), -r, r)
+        r = wp.where(_opposite(q0, q1, i, p, r), -r, r)
         ti = wp.float64(t[i])
         s = wp.float64(1.0) - ti
         c, unused = _unit4(wp.vec4d(s * p[0] + ti * r[0], s * p[1] + ti * r[1], s * p[2] + ti * r[2], s * p[3] + ti * r[3]))
@@ -841,8 +878,8 @@ def slerp_kernel(q0: FlatArray, q1: FlatArray, t: FlatArray, n: int, blk: int, c
     end = wp.min(i + blk, n)
     first = int(BIG)
     while i < end:
-        p64, bad0 = _unit_in(q0, i)
-        r64, bad1 = _unit_in(q1, i)
+        p64, bad0 = _unit_in_fast(q0, i)
+        r64, bad1 = _unit_in_fast(q1, i)
         bad = wp.where(bad0, True, bad1)
         # from here on in the input dtype (float32 SIMD on the CPU), scalars only
         p0 = out.dtype(p64[0])
@@ -853,7 +890,7 @@ def slerp_kernel(q0: FlatArray, q1: FlatArray, t: FlatArray, n: int, blk: int, c
         r1 = out.dtype(r64[1])
         r2 = out.dtype(r64[2])
         r3 = out.dtype(r64[3])
-        sign = _flip_if_negative(p0, p1, p2, p3, r0, r1, r2, r3)
+        sign = wp.where(_opposite(q0, q1, i, p64, r64), out.dtype(-1.0), out.dtype(1.0))
         r0 = sign * r0
         r1 = sign * r1
         r2 = sign * r2
@@ -885,8 +922,8 @@ def slerp_grid_kernel(q0: FlatArray, q1: FlatArray, t: FlatArray, n: int, m: int
     pair = tid / mblocks
     j = wp.max((tid - pair * mblocks) * blk, 0)
     end = wp.min(j + blk, m)
-    p64, bad0 = _unit_in(q0, pair)
-    r64, bad1 = _unit_in(q1, pair)
+    p64, bad0 = _unit_in_fast(q0, pair)
+    r64, bad1 = _unit_in_fast(q1, pair)
     bad = wp.where(bad0, True, bad1)
     p0 = out.dtype(p64[0])
     p1 = out.dtype(p64[1])
@@ -896,7 +933,7 @@ def slerp_grid_kernel(q0: FlatArray, q1: FlatArray, t: FlatArray, n: int, m: int
     r1 = out.dtype(r64[1])
     r2 = out.dtype(r64[2])
     r3 = out.dtype(r64[3])
-    sign = _flip_if_negative(p0, p1, p2, p3, r0, r1, r2, r3)
+    sign = wp.where(_opposite(q0, q1, pair, p64, r64), out.dtype(-1.0), out.dtype(1.0))
     r0 = sign * r0
     r1 = sign * r1
     r2 = sign * r2
