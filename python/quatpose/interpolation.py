@@ -40,6 +40,7 @@ import numpy as np
 
 from . import _api
 from . import _validation as v
+from ._backends import _pool
 
 __all__ = [
     "METHODS",
@@ -330,8 +331,12 @@ def interpolate(q0: Any, q1: Any, steps: int | None = None, *, t: Any = None, p0
     if p0 is not None:
         # (1 − t) p0 + t p1 for every pair and time as one batched (M, 2) @ (2, 3) product:
         # ~7× faster than broadcasting over a trailing axis of 3, and still exact at t = 0 and 1.
+        # The result is written into recycled memory (as the kernels' results are): a fresh
+        # (N, M, 3) array would pay the first touch of its pages, about as long as the product.
         weights = np.stack([1 - tt, tt], axis=1)
-        p = np.matmul(weights, np.stack([arrays["p0"], arrays["p1"]], axis=1))
+        ends = np.stack([arrays["p0"], arrays["p1"]], axis=1)
+        p = _pool.empty((len(ends), len(tt), 3), np.result_type(weights, ends))
+        np.matmul(weights, ends, out=p)
     return Poses(t=tt, q=np.asarray(q, dtype=dtype), p=p, frames=out_frames, method=method)
 
 
