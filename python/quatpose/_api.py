@@ -114,7 +114,8 @@ def _prepare(geometry: dict[str, tuple[Any, tuple[int, ...]]], params: dict[str,
     batch = v.broadcast_batch(batches)
     flat = {}
     for name, array in arrays.items():
-        full = np.broadcast_to(array, batch + trailing[name])
+        shape = batch + trailing[name]
+        full = array if array.shape == shape else np.broadcast_to(array, shape)
         flat[name] = np.ascontiguousarray(full.reshape((-1,) + trailing[name]), dtype=dtype)
     bad = []
     for name in bounded:

@@ -32,6 +32,7 @@ cache), so no op call compiles or reloads anything.
 """
 from __future__ import annotations
 
+import math
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
@@ -254,12 +255,12 @@ def _launch(device: WarpDevice, op: str, n: int, inputs: Sequence[np.ndarray], o
         return
     scalar = _scalar_type((inputs or shared)[0].dtype)
     kernel = _KERNELS.INSTANCES[(op, scalar)]
-    per_element = max(int(np.prod(a.shape[1:])) for a in (*inputs, *outputs))
+    per_element = max(math.prod(a.shape[1:]) for a in (*inputs, *outputs))
     chunk = max(1, _INDEX_LIMIT // per_element - 1)
     host = device.is_cpu and isinstance((inputs or shared)[0], np.ndarray)
-    threads = cpu_threads() if host else 1
     per_row = grid_m or 1  # outputs per batch row (a grid row is one pair's times)
-    if threads > 1 and n * per_row >= PARALLEL_MIN_ELEMENTS * 2:
+    threads = cpu_threads() if host and n * per_row >= PARALLEL_MIN_ELEMENTS * 2 else 1
+    if threads > 1:
         # Warp runs a CPU launch on one thread; contiguous slices launched from several Python
         # threads run in parallel (the ctypes call into the kernel releases the GIL).
         align = CPU_BLOCK if grid_m is None else 1
