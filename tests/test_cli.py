@@ -677,6 +677,27 @@ def test_orthonormalize_and_dtype(tmp_path, capsys):
         assert np.max(np.abs(np.abs(np.sum(end * q1, axis=-1)) - 1)) < 1e-4
 
 
+def test_orthonormalize_names_the_frame_it_cannot_repair(tmp_path, capsys):
+    """A frame without a unique nearest rotation: its pair in the whole file, not its index in the chunk."""
+    q0, q1, _, _ = make_pairs(7, seed=14)
+    f0, f1 = frames_of(q0), frames_of(q1)
+    f1[5] = 0.0  # rank 0
+    f0[6] = np.diag([1.0, 1.0, -1.0])  # a reflection whose two smallest singular values are equal
+
+    def refusal(chunk):
+        np.savez(tmp_path / "in.npz", frames0=f0, frames1=f1)
+        rc, _, err = run(capsys, "interpolate", tmp_path / "in.npz", "-o", tmp_path / "a.npz", "--backend", "numpy",
+                         "--orthonormalize", "--chunk", chunk)
+        return assert_refused(rc, err, tmp_path, ["in.npz"])
+
+    assert "in.npz: frames1 at pair 5 has no unique nearest rotation" in refusal("2")  # chunk 3, row 1
+    assert "in.npz: frames1 at pair 5 has no unique nearest rotation" in refusal("7")
+    f1[3, 0, 0] = np.nan
+    assert "in.npz: frames1 at pair 3 is non-finite (NaN or inf); --orthonormalize cannot repair it" in refusal("2")
+    f1[3, 0, 0], f1[5] = 1.0, np.eye(3)
+    assert "in.npz: frames0 at pair 6 has no unique nearest rotation" in refusal("4")
+
+
 def test_trajectory_frames_single(tmp_path, capsys):
     q = quatpose.random(5, seed=13)
     np.savez(tmp_path / "keys.npz", times=np.arange(5.0), frames=frames_of(q))

@@ -564,6 +564,24 @@ def _replayable(produce: Callable[[], Iterator[Any]], keep: bool) -> Callable[[]
 # --------------------------------------------------------------------------- interpolate
 
 
+def _repaired_frames(src_name: str, named: Sequence[tuple[str, np.ndarray]],
+                     label: Callable[[str, int], str]) -> list[np.ndarray]:
+    """The nearest rotation of every frame of each member (--orthonormalize); the first frame it
+    cannot repair (smallest row, then the first member) as an InputError naming it in the file."""
+    from ._validation import nearest_rotation
+
+    repaired = [nearest_rotation(rows, check=False) for _, rows in named]  # NaN where not repairable
+    hits = [(int(np.argmax(bad)), k) for k, bad in enumerate(~np.isfinite(r).all(axis=(-2, -1)) for r in repaired)
+            if bad.any()]
+    if hits:
+        i, k = min(hits)
+        member, row = named[k][0], named[k][1][i]
+        why = ("is non-finite (NaN or inf)" if not np.isfinite(row).all() else
+               "has no unique nearest rotation (rank < 2, or a reflection whose two smallest singular values are equal)")
+        raise InputError(f"{src_name}: {label(member, i)} {why}; --orthonormalize cannot repair it")
+    return repaired
+
+
 def _interpolate_chunk(src: qio.PairSource, chunk: qio.PairChunk, t: np.ndarray, args, dtype: np.dtype):
     ip = _interpolation()
     name = os.path.basename(src.path)
@@ -578,9 +596,7 @@ def _interpolate_chunk(src: qio.PairSource, chunk: qio.PairChunk, t: np.ndarray,
     r0, r1 = chunk.r0, chunk.r1
     frames = src.kind == "frames"
     if frames and args.orthonormalize:
-        from ._validation import nearest_rotation
-
-        r0, r1 = nearest_rotation(r0), nearest_rotation(r1)
+        r0, r1 = _repaired_frames(name, [("frames0", r0), ("frames1", r1)], label)
     try:
         return ip.interpolate(r0, r1, t=t, p0=chunk.p0, p1=chunk.p1, frames=frames, method=args.method,
                               seq=args.seq, backend=args.backend)
