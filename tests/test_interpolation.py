@@ -167,6 +167,16 @@ def test_nlerp_matches_its_formula():
     np.testing.assert_allclose(got, lin / np.linalg.norm(lin, axis=-1, keepdims=True), atol=1e-15)
 
 
+@pytest.mark.parametrize("method", ["slerp", "nlerp"])
+def test_times_beyond_the_parameter_limit_are_refused(method):
+    """Both geodesic methods apply the ops' range check to `t` (nlerp once returned NaN silently)."""
+    q0, q1 = quatpose.random(3, np.float32, seed=1), quatpose.random(3, np.float32, seed=2)
+    with pytest.raises(ValueError, match="`t` is out of range at index 1"):
+        interpolate(q0, q1, t=np.array([0.0, 1e5], np.float32), method=method, backend="numpy")
+    poses = interpolate(q0, q1, t=np.array([0.0, 1e5], np.float32), method=method, backend="numpy", check=False)
+    assert np.isnan(poses.q[:, 1]).all() and np.isfinite(poses.q[:, 0]).all()
+
+
 def test_frame_lerp_returns_raw_frames_and_nearest_rotation():
     q0 = quatpose.random((3,), seed=9)
     q1 = quatpose.random((3,), seed=10)

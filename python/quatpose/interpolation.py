@@ -303,7 +303,8 @@ def interpolate(q0: Any, q1: Any, steps: int | None = None, *, t: Any = None, p0
         qa, qb = qs
     else:
         qa, qb = arrays["q0"], arrays["q1"]
-        # Not left to the ops: nlerp's indexes the (N, M) grid, to_matrix/to_euler name `q`; slerp's grid indexes pairs.
+        # Not left to the ops, to name the pair: nlerp's would index the (N, M) grid, to_matrix/to_euler name `q`
+        # (slerp's grid indexes pairs).  nlerp still gets `check`, for its range check of `t`.
         if check and method != "slerp":
             _check_quaternions([("q0", qa), ("q1", qb)], (n,))
 
@@ -311,7 +312,7 @@ def interpolate(q0: Any, q1: Any, steps: int | None = None, *, t: Any = None, p0
     if method == "slerp":
         q = _api.slerp(qa[:, None, :], qb[:, None, :], tt, backend=backend, check=check)
     elif method == "nlerp":
-        q = _api.nlerp(qa[:, None, :], qb[:, None, :], tt, backend=backend, check=False)
+        q = _api.nlerp(qa[:, None, :], qb[:, None, :], tt, backend=backend, check=check)
     elif method == "frame-lerp":
         if frames0 is None:
             frames0 = np.swapaxes(_api.to_matrix(qa, backend=backend, check=False), -1, -2)
