@@ -4,13 +4,16 @@
  *   -D REAL=float|double   element type (double also needs cl_khr_fp64)
  *   -D VW=n                batch elements per work-item: 1 (GPUs) or the device's
  *                          native vector width (CPUs: 16 floats / 8 doubles = AVX-512)
+ *   -D QP_SLERP_CHUNK=n -D QP_SLERP_BLOCKS=n -D QP_GRID_GROUPS=n
+ *                          work per work-item of the slerp kernels (see there), set by
+ *                          the host (_blocks), which sizes the launch ranges by them
  *   -I <this folder>       for quat.h
  *
  * Every kernel takes the element count `n` first and handles elements
  * [g VW, g VW + VW) for work-item g (work-items past the end return at once), so the
  * global size is ceil(n / VW) rounded up to the work-group size; qp_slerp handles
- * QP_SLERP_CHUNK * QP_PAIR_BLOCKS (32 when VW > 1) such blocks per work-item, and
- * qp_slerp_grid has its own 2-D range (see there).  Arrays are the
+ * QP_SLERP_CHUNK such blocks per work-item, and qp_slerp_grid has its own 2-D range
+ * (see there).  Arrays are the
  * flat, C-contiguous NumPy arrays of the table: quaternions (n, 4), vectors (n, 3),
  * matrices (n, 3, 3) / (n, 4, 4), scalars (n,).
  *
@@ -20,6 +23,10 @@
  * without check, a bad element's outputs are NaN in every component.
  */
 #include "quat.h"
+
+#if !defined(QP_SLERP_CHUNK) || !defined(QP_SLERP_BLOCKS) || !defined(QP_GRID_GROUPS)
+#error "build quatpose.cl with the -D QP_SLERP_CHUNK, QP_SLERP_BLOCKS and QP_GRID_GROUPS of quatpose._backends.opencl"
+#endif
 
 /* ------------------------------------------------------------------------- memory
  * Loads and stores between the AoS arrays and lanes: component k of element e of an
@@ -493,20 +500,17 @@ __kernel void qp_from_euler(long n, int i, int j, int k, int extrinsic, __global
 }
 
 /* Bernardes & Viollet (2022), exactly as quatpose.reference.to_euler: no normalization
- * (q only scaled by a power of two), exact gimbal-lock rule, SciPy's ranges. */
-__kernel void qp_to_euler(long n, int i0, int i1, int i2, int extrinsic, __global const real *q, __global real *out,
-                          __global int *bad, int check) {
+ * (q only scaled by a power of two), exact gimbal-lock rule, SciPy's ranges.  (i, j, k,
+ * parity, symmetric) are the index form of quatpose._backends._table.euler_axes. */
+__kernel void qp_to_euler(long n, int i, int j, int k, int parity, int symmetric, int extrinsic,
+                          __global const real *q, __global real *out, __global int *bad, int check) {
     QP_BEGIN
     qp_quat a4 = qp_ld4(q, e0, n);
     realv mq = qp_maxabs4(a4);
     intv badm = qp_bad4(a4, mq);
     qp_quat u = qp_scale(a4, qp_pow2_scale(mq));
 
-    int i = extrinsic ? i0 : i2, j = i1, k = extrinsic ? i2 : i0;
-    int symmetric = i == k;
-    if (symmetric) k = 3 - i - j;
-    int eps = (i - j) * (j - k) * (k - i) / 2;
-    realv w = u.w, qi = qp_comp(u, i), qj = qp_comp(u, j), qk = QP_R(eps) * qp_comp(u, k);
+    realv w = u.w, qi = qp_comp(u, i), qj = qp_comp(u, j), qk = QP_R(parity) * qp_comp(u, k);
     realv a, b, c, d;
     if (symmetric) {
         a = w, b = qi, c = qj, d = qk;
@@ -517,7 +521,7 @@ __kernel void qp_to_euler(long n, int i0, int i1, int i2, int extrinsic, __globa
     if (!symmetric) middle = middle - QP_R(QP_PIO2_HI);
     realv half_sum = qp_atan2(b, a);
     realv half_diff = qp_atan2(d, c);
-    realv sign3 = QP_R(symmetric ? 1 : eps);
+    realv sign3 = QP_R(symmetric ? 1 : parity);
     realv first = half_sum - half_diff;
     realv third = sign3 * (half_sum + half_diff);
 
@@ -561,13 +565,11 @@ __kernel void qp_nlerp(long n, __global const real *q0, __global const real *q1,
  * sinc-form weights of qp_slerp_weights, out = w0 p + w1 r (not
  * renormalized: t = 0 gives p and t = 1 gives r bit for bit).
  *
- * qp_slerp_run runs the phases of several blocks side by side, with the rare fix-ups
- * (unsure flips, extrapolated weights) after each phase behind one uniform test.  Two
- * independent chains of dependent long-latency steps (sqrt, division, polynomials)
- * helped when a work-item did a single super-block (about 1.3x on AVX-512); since
- * qp_slerp loops over QP_SLERP_CHUNK super-blocks, one block per iteration is faster
- * (the out-of-order core overlaps the iterations).  The grid kernel still uses
- * QP_SLERP_BLOCKS blocks of times per work-item. */
+ * qp_slerp_run runs the phases of one block of VW pairs, with the rare fix-ups (unsure
+ * flips, extrapolated weights) after each phase behind one uniform test.  (Running
+ * several blocks side by side, two independent chains of long-latency steps, helped
+ * only while a work-item did a single block: qp_slerp's loop over QP_SLERP_CHUNK blocks
+ * is faster, the out-of-order core overlapping the iterations.) */
 typedef struct {
     qp_quat u0, u1; /* the inputs, float: times powers of two (exact); double: over max|q_i| */
     qp_quat p, r;   /* the units; r flipped onto p's hemisphere by qp_slerp_middle */
@@ -642,87 +644,43 @@ QP_INLINE qp_quat qp_slerp_end(qp_slerp_state *s) {
     return qp_nan_where(s->bad, qp_slerp_mix(s->p, s->r, s->w0, s->w1));
 }
 
-/* blocks of times per work-item of qp_slerp_grid (host: _slerp_blocks) */
-#ifndef QP_SLERP_BLOCKS /* (overridable for experiments; the host assumes these values) */
-#if VW > 1
-#define QP_SLERP_BLOCKS 2
-#else
-#define QP_SLERP_BLOCKS 1
-#endif
-#endif
-
-QP_INLINE void qp_slerp_run(qp_slerp_state *s, const int nb) {
-    intv any = (intv)0;
-    for (int k = 0; k < nb; ++k) any |= s[k].rescale;
-    if (QP_ANY(any))
-        for (int k = 0; k < nb; ++k) qp_slerp_rescale(&s[k]);
-    for (int k = 0; k < nb; ++k) qp_slerp_units(&s[k]);
-    any = (intv)0;
-    for (int k = 0; k < nb; ++k) any |= s[k].unsure;
-    if (QP_ANY(any))
-        for (int k = 0; k < nb; ++k) s[k].flip = qp_flip_fix(s[k].u0, s[k].u1, s[k].unsure, s[k].flip);
-    for (int k = 0; k < nb; ++k) qp_slerp_middle(&s[k]);
-    any = (intv)0;
-    for (int k = 0; k < nb; ++k) any |= s[k].far;
-    if (QP_ANY(any))
-        for (int k = 0; k < nb; ++k) qp_slerp_weights_far(s[k].t, s[k].phi, s[k].inv_d, s[k].far, &s[k].w0, &s[k].w1);
+QP_INLINE void qp_slerp_run(qp_slerp_state *s) {
+    if (QP_ANY(s->rescale)) qp_slerp_rescale(s);
+    qp_slerp_units(s);
+    if (QP_ANY(s->unsure)) s->flip = qp_flip_fix(s->u0, s->u1, s->unsure, s->flip);
+    qp_slerp_middle(s);
+    if (QP_ANY(s->far)) qp_slerp_weights_far(s->t, s->phi, s->inv_d, s->far, &s->w0, &s->w1);
 }
 
-/* The pairwise kernel: QP_SLERP_CHUNK super-blocks of QP_PAIR_BLOCKS * VW elements per
- * work-item, one after the other: a work-item then streams 512 contiguous elements
- * (8 KiB of q0 / q1 / out) on CPUs, which keeps the hardware prefetchers on its streams
- * and PoCL's per-group overhead small.  With this loop one block per super-block is the
- * fastest (8M elements, AVX-512, 2 cores: 1 block x 32 about 1.15x over 2 blocks x 16,
- * and 1.25x over the former 2 blocks per work-item without the loop): the out-of-order
- * core overlaps consecutive iterations by itself.  (The host's _slerp_chunk_blocks is
- * QP_SLERP_CHUNK * QP_PAIR_BLOCKS.) */
-#ifndef QP_PAIR_BLOCKS
-#define QP_PAIR_BLOCKS 1
-#endif
-#ifndef QP_SLERP_CHUNK
-#if VW > 1
-#define QP_SLERP_CHUNK 32
-#else
-#define QP_SLERP_CHUNK 1
-#endif
-#endif
-
-QP_INLINE void qp_slerp_super(long n, long e0, __global const real *q0, __global const real *q1,
+/* The pairwise kernel: QP_SLERP_CHUNK blocks of VW elements per work-item, one after the
+ * other: a work-item then streams 512 contiguous elements (8 KiB of q0 / q1 / out) on
+ * CPUs, which keeps the hardware prefetchers on its streams and PoCL's per-group
+ * overhead small (8M elements, AVX-512, 2 cores: about 1.15x over 2 blocks side by side
+ * x 16, and 1.25x over 2 blocks per work-item without the loop). */
+QP_INLINE void qp_slerp_block(long n, long e0, __global const real *q0, __global const real *q1,
                               __global const real *t, __global real *out, __global int *bad, int check) {
-    qp_slerp_state s[QP_PAIR_BLOCKS];
-    if (e0 + QP_PAIR_BLOCKS * VW <= n) { /* all blocks full */
-        qp_prefetch(q0, 4, e0, QP_PAIR_BLOCKS * VW, n);
-        qp_prefetch(q1, 4, e0, QP_PAIR_BLOCKS * VW, n);
-        qp_prefetch(t, 1, e0, QP_PAIR_BLOCKS * VW, n);
-        for (int k = 0; k < QP_PAIR_BLOCKS; ++k) {
-            long e = e0 + k * VW;
-            qp_slerp_begin(&s[k], qp_ld4(q0, e, n), qp_ld4(q1, e, n), qp_ld1(t, e, n));
-        }
-        qp_slerp_run(s, QP_PAIR_BLOCKS);
-        for (int k = 0; k < QP_PAIR_BLOCKS; ++k) {
-            long e = e0 + k * VW;
-            qp_quat o = qp_slerp_end(&s[k]);
-            if (check) qp_report(bad, e, s[k].bad);
-            qp_st4(out, e, n, o);
-        }
-        return;
-    }
-    /* the end of the range: the (possibly partial) blocks one at a time */
-    for (long e = e0; e < n && e < e0 + QP_PAIR_BLOCKS * VW; e += VW) {
-        qp_slerp_begin(&s[0], qp_ld4(q0, e, n), qp_ld4(q1, e, n), qp_ld1(t, e, n));
-        qp_slerp_run(s, 1);
-        qp_quat o = qp_slerp_end(&s[0]);
-        if (check) qp_report(bad, e, s[0].bad);
-        qp_st4(out, e, n, o);
-    }
+    qp_slerp_state s;
+    qp_slerp_begin(&s, qp_ld4(q0, e0, n), qp_ld4(q1, e0, n), qp_ld1(t, e0, n));
+    qp_slerp_run(&s);
+    qp_quat o = qp_slerp_end(&s);
+    if (check) qp_report(bad, e0, s.bad);
+    qp_st4(out, e0, n, o);
 }
 
 __kernel void qp_slerp(long n, __global const real *q0, __global const real *q1, __global const real *t,
                        __global real *out, __global int *bad, int check) {
-    const long super = QP_PAIR_BLOCKS * VW;
-    long start = get_global_id(0) * (long)(QP_SLERP_CHUNK * super);
-    long end = min(n, start + QP_SLERP_CHUNK * super);
-    for (long e0 = start; e0 < end; e0 += super) qp_slerp_super(n, e0, q0, q1, t, out, bad, check);
+    long start = get_global_id(0) * (long)(QP_SLERP_CHUNK * VW);
+    long end = min(n, start + QP_SLERP_CHUNK * VW);
+    for (long e0 = start; e0 < end; e0 += VW) {
+        if (e0 + VW <= n) { /* a full block: prefetch; inlined apart, its loads and stores drop the tail checks */
+            qp_prefetch(q0, 4, e0, VW, n);
+            qp_prefetch(q1, 4, e0, VW, n);
+            qp_prefetch(t, 1, e0, VW, n);
+            qp_slerp_block(n, e0, q0, q1, t, out, bad, check);
+        } else { /* the end of the range */
+            qp_slerp_block(n, e0, q0, q1, t, out, bad, check);
+        }
+    }
 }
 
 /* out[a, b] = slerp(q0[a], q1[a], t[b]), (n, m, 4); the reported bad index is the pair a.
@@ -731,10 +689,6 @@ __kernel void qp_slerp(long n, __global const real *q0, __global const real *q1,
  * QP_SLERP_BLOCKS * VW times, dimension 1 over runs of QP_GRID_GROUPS groups of VW pairs
  * (qp_slerp_grid_group per group): long runs of streaming stores per work-item, one fence. */
 #if VW > 1
-#ifndef QP_GRID_GROUPS /* (overridable for experiments; the host assumes this value: _GRID_GROUPS) */
-#define QP_GRID_GROUPS 8
-#endif
-
 /* The VW pairs from a0 at the times of super-block j0: the per-pair setup (normalization,
  * hemisphere, angle, 1 / sinc) runs once for VW pairs side by side in the lanes (pair
  * a0 + l in lane l; clamped past n), then each pair's lane is broadcast and only the
@@ -744,7 +698,7 @@ QP_INLINE void qp_slerp_grid_group(long n, long m, long a0, long j0, __global co
                                    __global int *bad, int check, int stream) {
     qp_slerp_state s;
     qp_slerp_begin(&s, qp_ld4(q0, a0, n), qp_ld4(q1, a0, n), QP_R(0));
-    qp_slerp_run(&s, 1); /* units, flip, phi (and weights for t = 0, unused) of VW pairs */
+    qp_slerp_run(&s); /* units, flip, phi (and weights for t = 0, unused) of VW pairs */
     if (check && j0 == 0) qp_report(bad, a0, s.bad);
     /* the pairs' lanes, to broadcast from */
     qp_lanes px, py, pz, pw, rx, ry, rz, rw, ph, id;
@@ -785,13 +739,10 @@ __kernel void qp_slerp_grid(long n, long m, __global const real *q0, __global co
     if (o >= n * m) return;
     long pair = o / m;
     long j0 = o - pair * m;
-    __global const real *a = q0 + 4 * pair, *b = q1 + 4 * pair;
-    qp_quat pa = {QP_R(a[0]), QP_R(a[1]), QP_R(a[2]), QP_R(a[3])};
-    qp_quat pb = {QP_R(b[0]), QP_R(b[1]), QP_R(b[2]), QP_R(b[3])};
     qp_slerp_state s;
-    qp_slerp_begin(&s, pa, pb, QP_R(0));
-    qp_slerp_run(&s, 1); /* units, flip, phi (and weights for t = 0, unused) */
-    if (check && QP_ANY(s.bad)) atomic_min(bad, (int)pair);
+    qp_slerp_begin(&s, qp_ld4(q0, pair, n), qp_ld4(q1, pair, n), QP_R(0));
+    qp_slerp_run(&s); /* units, flip, phi (and weights for t = 0, unused) */
+    if (check) qp_report(bad, pair, s.bad);
     __global real *row = out + 4 * pair * m;
     realv tt = qp_ld1(t, j0, m), w0, w1;
     intv far;

@@ -10,6 +10,7 @@ an earlier result on the block is left.  Nothing in use is ever reused.
 from __future__ import annotations
 
 import collections
+import math
 import os
 import threading
 import weakref
@@ -68,7 +69,7 @@ class OutputPool:
     def empty(self, shape: tuple[int, ...], dtype) -> np.ndarray:
         """An uninitialized C-contiguous array, on a recycled block where one fits."""
         dtype = np.dtype(dtype)
-        nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+        nbytes = int(math.prod(shape)) * dtype.itemsize  # (np.prod: ~3 us on every call)
         if nbytes < MIN_BYTES or nbytes > self.limit:
             return np.empty(shape, dtype=dtype)
         block = None

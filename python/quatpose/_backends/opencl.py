@@ -1,9 +1,9 @@
 """The OpenCL C backend (backend name ``"opencl"``), through PyOpenCL.
 
 One OpenCL C source, ``quatpose/kernels/opencl/quatpose.cl`` (with ``quat.h``),
-is built once per (device, dtype) with ``-D REAL=float|double``, ``-D VW=n`` and
-``-I <kernel folder>``, and every op of :mod:`quatpose._backends._table` is one
-kernel of it.  ``VW`` is the number of batch elements a work-item handles: the
+is built once per (device, dtype) with ``-D REAL=float|double``, ``-D VW=n``, the
+slerp kernels' blocks per work-item (:class:`_Blocks`) and ``-I <kernel folder>``,
+and every op of :mod:`quatpose._backends._table` is one kernel of it.  ``VW`` is the number of batch elements a work-item handles: the
 device's native vector width on CPUs (16 floats or 8 doubles with AVX-512: the
 kernels are written over OpenCL vectors, since PoCL's work-group vectorizer
 cannot widen code its early SLP pass has already partly vectorized), 1 on GPUs.
@@ -40,6 +40,7 @@ import re
 import tempfile
 import threading
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import pyopencl as cl
@@ -123,6 +124,24 @@ def _build_program(context: cl.Context, device: cl.Device, source: str, options:
         ) from None
 
 
+class _Blocks(NamedTuple):
+    """Work per work-item of the slerp kernels, stated only here: the program is built with
+    :meth:`options` and the launches size their ranges by the same values."""
+
+    slerp: int  # QP_SLERP_CHUNK: blocks of VW pairs of qp_slerp (32 x 16 floats: 8 KiB streams)
+    grid_times: int  # QP_SLERP_BLOCKS: blocks of VW times of qp_slerp_grid
+    grid_groups: int  # QP_GRID_GROUPS: groups of VW pairs of qp_slerp_grid (VW > 1 only)
+
+    def options(self) -> list[str]:
+        names = ("QP_SLERP_CHUNK", "QP_SLERP_BLOCKS", "QP_GRID_GROUPS")
+        return [o for name, value in zip(names, self) for o in ("-D", f"{name}={value}")]
+
+
+def _blocks(vw: int) -> _Blocks:
+    """The blocks of a program built with ``VW=vw`` (one each on GPUs)."""
+    return _Blocks(32, 2, 8) if vw > 1 else _Blocks(1, 1, 1)
+
+
 # --------------------------------------------------------------------------------------
 # devices
 
@@ -181,7 +200,8 @@ class OpenCLDevice:
         dtype = np.dtype(dtype)
         real = "double" if dtype == np.float64 else "float"
         folder = kernel_dir()
-        options = ["-D", f"REAL={real}", "-D", f"VW={self.vector_width(dtype)}",
+        vw = self.vector_width(dtype)
+        options = ["-D", f"REAL={real}", "-D", f"VW={vw}", *_blocks(vw).options(),
                    "-I", f'"{folder}"' if any(c.isspace() for c in folder) else folder]
         if real == "float":
             options.append("-cl-single-precision-constant")  # unsuffixed literals are float
@@ -484,20 +504,6 @@ def _simple(device, name, inputs, out_shape, check=None, extra=(), blocks=1):
     return out
 
 
-def _slerp_blocks(device, dtype) -> int:
-    """Vector blocks per work-item of the slerp grid kernel (QP_SLERP_BLOCKS in quatpose.cl)."""
-    return 2 if device.vector_width(dtype) > 1 else 1
-
-
-_GRID_GROUPS = 8
-"""Groups of VW pairs per work-item of the vectorized slerp grid kernel (QP_GRID_GROUPS in quatpose.cl)."""
-
-
-def _slerp_chunk_blocks(device, dtype) -> int:
-    """Vector blocks per work-item of the pairwise slerp kernel (QP_SLERP_CHUNK * QP_PAIR_BLOCKS)."""
-    return 32 if device.vector_width(dtype) > 1 else 1
-
-
 # --------------------------------------------------------------------------------------
 # algebra
 
@@ -567,18 +573,16 @@ def to_axis_angle(device, q, check=False):
     return axis, angle
 
 
-def _euler_args(seq: str) -> list[np.int32]:
-    """(i, j, k, extrinsic) of a SciPy sequence: axes as written, lowercase = extrinsic."""
-    seq_axes = euler_axes(seq)
-    return [np.int32(a) for a in seq_axes.axes] + [np.int32(seq_axes.extrinsic)]
-
-
 def from_euler(device, seq, angles, check=False):
-    return _simple(device, "qp_from_euler", [angles], (4,), check=bool(check), extra=_euler_args(seq))
+    a = euler_axes(seq)  # the axes as written, lowercase = extrinsic
+    extra = [np.int32(v) for v in (*a.axes, a.extrinsic)]
+    return _simple(device, "qp_from_euler", [angles], (4,), check=bool(check), extra=extra)
 
 
 def to_euler(device, q, seq, check=False):
-    return _simple(device, "qp_to_euler", [q], (3,), check=bool(check), extra=_euler_args(seq))
+    a = euler_axes(seq)  # the Bernardes-Viollet form (i, j, k, parity, symmetric), as Warp takes it
+    extra = [np.int32(v) for v in (a.i, a.j, a.k, a.parity, a.symmetric, a.extrinsic)]
+    return _simple(device, "qp_to_euler", [q], (3,), check=bool(check), extra=extra)
 
 
 # --------------------------------------------------------------------------------------
@@ -591,7 +595,7 @@ def nlerp(device, q0, q1, t, check=False):
 
 def slerp(device, q0, q1, t, check=False):
     return _simple(device, "qp_slerp", [q0, q1, t], (4,), check=bool(check),
-                   blocks=_slerp_chunk_blocks(device, q0.dtype))
+                   blocks=_blocks(device.vector_width(q0.dtype)).slerp)
 
 
 def slerp_grid(device, q0, q1, t, check=False):
@@ -599,12 +603,11 @@ def slerp_grid(device, q0, q1, t, check=False):
     out = _empty(q0, (n, m, 4))
     if n and m:
         vw = device.vector_width(q0.dtype)
-        if vw == 1:
-            local = device.local_size(n * m, device.kernel(q0.dtype, "qp_slerp_grid"))
-            grid = ((-(-(n * m) // local) * local,), (local,))
-        else:
-            blocks = -(-m // (vw * _slerp_blocks(device, q0.dtype)))  # time super-blocks
-            groups = -(-n // (vw * _GRID_GROUPS))  # runs of groups of vw pairs (one pair per lane)
+        grid = None  # VW == 1: one output per work-item, _launch's range over the n * m outputs
+        if vw > 1:
+            per_item = _blocks(vw)
+            blocks = -(-m // (vw * per_item.grid_times))  # time super-blocks
+            groups = -(-n // (vw * per_item.grid_groups))  # runs of groups of vw pairs (one pair per lane)
             if blocks >= 8:
                 grid = ((-(-blocks // 8) * 8, groups), (8, 1))
             else:
