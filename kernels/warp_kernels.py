@@ -65,14 +65,11 @@ from __future__ import annotations
 
 import warp as wp
 
-wp.set_module_options(
-    {
-        "enable_backward": False,
-        "fuse_fp": False,
-        # Warp's CPU flags (as configured at import) plus 512-bit vectors where the CPU has them
-        "cpu_compiler_flags": f"{wp.config.cpu_compiler_flags or '-march=native'} -mprefer-vector-width=512",
-    }
-)
+CPU_COMPILER_FLAGS = f"{wp.config.cpu_compiler_flags or '-march=native'} -mprefer-vector-width=512"
+"""Warp's CPU flags (as configured at import) plus 512-bit vectors where the CPU has them
+(bench/native.py builds its roofline kernels with them too)."""
+
+wp.set_module_options({"enable_backward": False, "fuse_fp": False, "cpu_compiler_flags": CPU_COMPILER_FLAGS})
 
 BIG = wp.constant(2147483647)
 """Sentinel of the bad-index flag (INT32_MAX): no bad element."""

@@ -1,8 +1,8 @@
 """The NVIDIA Warp backend (``backend="warp"``, ``"warp:cpu"``, ``"warp:cuda"``, ``"warp:cuda:0"``).
 
 Host side of the kernels in :mod:`quatpose.kernels.warp_kernels`: one wrapper
-per op of :data:`quatpose._backends._table.OPS`, each a few lines around
-:func:`_launch`, which
+per op of :data:`quatpose._backends._table.OPS`, each a line or a few around
+:func:`_launch` (most through :func:`_simple`), which
 
 * on the CPU aliases the caller's NumPy arrays (inputs) and new NumPy arrays
   (outputs; large ones on memory recycled by :mod:`._pool`) as flat Warp
@@ -221,16 +221,18 @@ def _alias(a: np.ndarray, scalar, dev):
 
 
 def _flag(device: WarpDevice):
-    """(host array, device array) of this thread's bad-index flag on ``device``, reset to INT32_MAX."""
+    """(host array, its Warp view, device array) of this thread's bad-index flag on ``device``,
+    reset to INT32_MAX; on the CPU the device array is the view (the kernel writes into ``host``)."""
     flags = getattr(_tls, "flags", None)
     if flags is None:
         flags = _tls.flags = {}
     entry = flags.get(device.alias)
     if entry is None:
         host = np.full(1, INT32_MAX, dtype=np.int32)
-        dev_flag = _alias(host, wp.int32, device.device) if device.is_cpu else wp.array(host, dtype=wp.int32, device=device.device)
-        entry = flags[device.alias] = (host, dev_flag)
-    host, dev_flag = entry
+        view = _alias(host, wp.int32, "cpu")
+        dev_flag = view if device.is_cpu else wp.array(host, dtype=wp.int32, device=device.device)
+        entry = flags[device.alias] = (host, view, dev_flag)
+    host, _, dev_flag = entry
     if device.is_cpu:
         host[0] = INT32_MAX
     else:
@@ -274,8 +276,8 @@ def _launch(device: WarpDevice, op: str, n: int, inputs: Sequence[np.ndarray], o
         return _launch_chunk(device, kernel, hi - lo, inputs if whole else [a[lo:hi] for a in inputs],
                              outputs if whole else [a[lo:hi] for a in outputs], params, check, shared, grid_m, scalar)
 
-    if len(ranges) > 1 and host:
-        found = list(_executor(threads).map(run, ranges))  # every chunk runs; the smallest bad index wins
+    if threads > 1 and len(ranges) > 1:
+        found = list(_executor(threads).map(run, ranges))  # every slice runs; the smallest bad index wins
     else:
         found = []
         for r in ranges:  # in order: the first bad index found is the smallest
@@ -311,16 +313,16 @@ def _launch_chunk(device, kernel, n, inputs, outputs, params, check, shared, gri
     args = [*ins, *head, *params]
     if check is not None:
         args.append(1 if check else 0)
-        flag_host, flag = _flag(device)
+        flag_host, flag_view, flag = _flag(device)
         outs.append(flag)
     wp.launch(kernel, dim=dim, inputs=args, outputs=outs, device=dev)
-    if not device.is_cpu:
+    if not device.is_cpu and (check or not native):  # results and flag back to the host, one synchronization
         if not native:
             for a, w in zip(outputs, outs):
                 wp.copy(_alias(a, scalar, "cpu"), w)
-            wp.synchronize_device(dev)
         if check:
-            flag_host = flag.numpy()
+            wp.copy(flag_view, flag)
+        wp.synchronize_device(dev)
     if check and flag_host[0] != INT32_MAX:
         return int(flag_host[0])
     return None
@@ -334,50 +336,44 @@ def _empty(n: int, shape: tuple[int, ...], like):
     return wp.empty((n, *shape), dtype=like.dtype, device=like.device)
 
 
+def _simple(device, op: str, inputs, shape: tuple[int, ...], check=None, params=()):
+    """Kernel ``op`` over the batch of ``inputs`` with one output of shape (n, *shape), returned."""
+    x = inputs[0]
+    out = _empty(len(x), shape, x)
+    _launch(device, op, len(x), inputs, [out], params, check)
+    return out
+
+
 # ----------------------------------------------------------------------------------
 # algebra
 
 
 def multiply(device, a, b):
-    out = _empty(len(a), (4,), a)
-    _launch(device, "multiply", len(a), [a, b], [out])
-    return out
+    return _simple(device, "multiply", [a, b], (4,))
 
 
 def conjugate(device, q):
-    out = _empty(len(q), (4,), q)
-    _launch(device, "conjugate", len(q), [q], [out])
-    return out
+    return _simple(device, "conjugate", [q], (4,))
 
 
 def inverse(device, q, check=False):
-    out = _empty(len(q), (4,), q)
-    _launch(device, "inverse", len(q), [q], [out], check=check)
-    return out
+    return _simple(device, "inverse", [q], (4,), check)
 
 
 def norm(device, q):
-    out = _empty(len(q), (), q)
-    _launch(device, "norm", len(q), [q], [out])
-    return out
+    return _simple(device, "norm", [q], ())
 
 
 def normalize(device, q, check=False):
-    out = _empty(len(q), (4,), q)
-    _launch(device, "normalize", len(q), [q], [out], check=check)
-    return out
+    return _simple(device, "normalize", [q], (4,), check)
 
 
 def left_matrix(device, q):
-    out = _empty(len(q), (4, 4), q)
-    _launch(device, "left_matrix", len(q), [q], [out])
-    return out
+    return _simple(device, "left_matrix", [q], (4, 4))
 
 
 def right_matrix(device, q):
-    out = _empty(len(q), (4, 4), q)
-    _launch(device, "right_matrix", len(q), [q], [out])
-    return out
+    return _simple(device, "right_matrix", [q], (4, 4))
 
 
 # ----------------------------------------------------------------------------------
@@ -385,33 +381,23 @@ def right_matrix(device, q):
 
 
 def rotate(device, q, v, check=False):
-    out = _empty(len(q), (3,), q)
-    _launch(device, "rotate", len(q), [q, v], [out], check=check)
-    return out
+    return _simple(device, "rotate", [q, v], (3,), check)
 
 
 def to_matrix(device, q, check=False):
-    out = _empty(len(q), (3, 3), q)
-    _launch(device, "to_matrix", len(q), [q], [out], check=check)
-    return out
+    return _simple(device, "to_matrix", [q], (3, 3), check)
 
 
 def to_matrix4(device, q, translation, check=False):
-    out = _empty(len(q), (4, 4), q)
-    _launch(device, "to_matrix4", len(q), [q, translation], [out], check=check)
-    return out
+    return _simple(device, "to_matrix4", [q, translation], (4, 4), check)
 
 
 def from_matrix(device, m, tol, check=False):
-    out = _empty(len(m), (4,), m)
-    _launch(device, "from_matrix", len(m), [m], [out], params=[float(tol)], check=check)
-    return out
+    return _simple(device, "from_matrix", [m], (4,), check, params=[float(tol)])
 
 
 def from_axis_angle(device, axis, angle, check=False):
-    out = _empty(len(axis), (4,), axis)
-    _launch(device, "from_axis_angle", len(axis), [axis, angle], [out], check=check)
-    return out
+    return _simple(device, "from_axis_angle", [axis, angle], (4,), check)
 
 
 def to_axis_angle(device, q, check=False):
@@ -422,19 +408,14 @@ def to_axis_angle(device, q, check=False):
 
 
 def from_euler(device, seq, angles, check=False):
-    seq_axes = euler_axes(seq)
-    out = _empty(len(angles), (4,), angles)
-    _launch(device, "from_euler", len(angles), [angles], [out], params=[*seq_axes.axes, int(seq_axes.extrinsic)],
-            check=check)
-    return out
+    a = euler_axes(seq)
+    return _simple(device, "from_euler", [angles], (4,), check, params=[*a.axes, int(a.extrinsic)])
 
 
 def to_euler(device, q, seq, check=False):
     a = euler_axes(seq)
-    out = _empty(len(q), (3,), q)
-    _launch(device, "to_euler", len(q), [q], [out], params=[a.i, a.j, a.k, a.parity, int(a.symmetric), int(a.extrinsic)],
-            check=check)
-    return out
+    return _simple(device, "to_euler", [q], (3,), check,
+                   params=[a.i, a.j, a.k, a.parity, int(a.symmetric), int(a.extrinsic)])
 
 
 # ----------------------------------------------------------------------------------
@@ -442,15 +423,11 @@ def to_euler(device, q, seq, check=False):
 
 
 def nlerp(device, q0, q1, t, check=False):
-    out = _empty(len(q0), (4,), q0)
-    _launch(device, "nlerp", len(q0), [q0, q1, t], [out], check=check)
-    return out
+    return _simple(device, "nlerp", [q0, q1, t], (4,), check)
 
 
 def slerp(device, q0, q1, t, check=False):
-    out = _empty(len(q0), (4,), q0)
-    _launch(device, "slerp", len(q0), [q0, q1, t], [out], check=check)
-    return out
+    return _simple(device, "slerp", [q0, q1, t], (4,), check)
 
 
 def slerp_grid(device, q0, q1, t, check=False):
