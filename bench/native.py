@@ -361,8 +361,8 @@ __kernel void bench_fill(__global float16 *dst, long n, float value) {
 class _RecordingKernel:
     """Stands in for a ``pyopencl.Kernel`` during one backend call: records each launch."""
 
-    def __init__(self, real, sink: list, queue_of):
-        self.real, self.sink, self.queue_of = real, sink, queue_of
+    def __init__(self, real, sink: list):
+        self.real, self.sink = real, sink
 
     def __call__(self, queue, global_size, local_size, *args, **kwargs):
         import pyopencl as cl
@@ -441,7 +441,7 @@ class OpenCLAdapter:
         real_lookup = device.kernel
 
         def lookup(*a, **kw):
-            return _RecordingKernel(real_lookup(*a, **kw), launches, None)
+            return _RecordingKernel(real_lookup(*a, **kw), launches)
 
         device.kernel = lookup  # an instance attribute shadowing the method, for this call only
         try:
@@ -502,8 +502,6 @@ class OpenCLAdapter:
 
 # ------------------------------------------------------------------------------------ Dr.Jit
 
-_NO_FLAG = 0xFFFFFFFF
-
 DRJIT_PEERS = {
     "multiply": "Quaternion4f * Quaternion4f",
     "rotate": "q * (v, 0) * dr.conj(q)",
@@ -528,13 +526,10 @@ class DrJitAdapter:
         self.m = device.module  # drjit.llvm or drjit.cuda
         self.K = importlib.import_module("quatpose.kernels.drjit_kernels")
 
-    def _F(self, dtype):
-        return self.m.Float64 if np.dtype(dtype) == np.float64 else self.m.Float
-
     def own(self, a: np.ndarray, F=None):
         """An evaluated Dr.Jit array holding a copy of ``a`` (flattened) in Dr.Jit's own memory."""
         dr = self.dr
-        F = F or self._F(a.dtype)
+        F = F or self.device.float_type(a.dtype)
         x = F(np.ascontiguousarray(a).reshape(-1)) + dr.opaque(F, 0.0, 1)
         dr.eval(x)
         dr.sync_thread()
@@ -545,11 +540,10 @@ class DrJitAdapter:
         self.dr.sync_thread()
 
     def kernel(self, op: str, args: tuple, kwargs: dict) -> Fn:
-        dr, K, m = self.dr, self.K, self.m
+        dr, K = self.dr, self.K
         a0 = args[0]
-        dtype = a0.dtype
-        F = self._F(dtype)
-        U = m.UInt32
+        F = self.device.float_type(a0.dtype)
+        U = self.device.uint32
         n = len(a0)
         nat = [self.own(a) if isinstance(a, np.ndarray) else a for a in args]
         check = bool(kwargs.get("check", False))
@@ -560,6 +554,11 @@ class DrJitAdapter:
         lanes = n * len(args[2]) if op == "slerp_grid" else n
         if lanes * max(width, 9 if op == "from_matrix" else 4) >= 1 << 31:
             raise Skip("more than 2^31 entries: the backend splits this into several launches")
+        if op == "slerp_grid":  # as the backend: one lane per (pair, block of times), padded output
+            mt = len(args[2])
+            size, blocks = K.grid_shape(n, mt)
+            extrapolate = K.extrapolates(args[2])
+            lanes, width = n * blocks, 4 * size
 
         def body():
             with dr.scoped_set_flag(dr.JitFlag.FastMath, False):
@@ -576,24 +575,14 @@ class DrJitAdapter:
                     out, bad, _ = K.from_matrix(K.load(F, nat[0], idx, 9), dr.opaque(F, float(nat[1]), 1))
                 elif op == "slerp":
                     out, bad = K.slerp(K.load(F, nat[0], idx, 4), K.load(F, nat[1], idx, 4), nat[2])
-                else:  # slerp_grid, as the backend: one lane per (pair, block of times), padded output
-                    mt = len(args[2])
-                    size = K.grid_block_size(n * mt)
-                    blocks = -(-mt // size)
-                    extrapolate = not (isinstance(args[2], np.ndarray) and bool(args[2].min() >= 0)
-                                       and bool(args[2].max() <= 1))
-                    idx = dr.arange(U, n * blocks)
-                    pair, block = K.grid_indices(idx, dr.opaque(U, blocks, 1), dr.opaque(m.Float64, 1.0 / blocks, 1),
-                                                 m.Float64)
-                    buf = dr.empty(F, n * blocks * size * 4)
-                    bad = K.slerp_grid_block(K.load(F, nat[0], pair, 4), K.load(F, nat[1], pair, 4), nat[2],
-                                             dr.opaque(U, mt, 1), block, buf, idx, extrapolate, size)
-                    index = pair
-                if op != "slerp_grid":
-                    buf = dr.empty(F, lanes * width)
-                    K.store(F, buf, idx, out)
+                else:  # slerp_grid
+                    index, block = K.grid_indices(idx, blocks)
+                    out, bad = K.slerp_grid_block(K.load(F, nat[0], index, 4), K.load(F, nat[1], index, 4), nat[2],
+                                                  mt, block, extrapolate, size)
+                buf = dr.empty(F, lanes * width)
+                K.store(F, buf, idx, out)
                 if check and bad is not None:
-                    flag = dr.opaque(U, _NO_FLAG, 1)
+                    flag = K.bad_flag(U)
                     K.report_bad(flag, index, bad)
                     self._finish(buf, flag)
                 else:

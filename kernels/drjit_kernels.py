@@ -10,14 +10,15 @@ each op is one fused kernel (loads, math, stores and the check).
 
 Rules that keep the kernels cached, portable and exact:
 
-* Per-call values (tolerances, sizes) arrive as arrays (``dr.opaque``), never
-  as Python floats, which would become literals and change the trace.  The
-  Python floats below are true constants of the math (pi, polynomial
-  coefficients, range limits).  Structural choices (dtype, Euler sequence)
-  are Python values and give one kernel each.
+* Per-call values (tolerances, sizes) enter as arrays (``dr.opaque``; the grid's
+  sizes are made so here), never as Python numbers, which would become literals
+  and change the trace.  The Python floats below are true constants of the math
+  (pi, polynomial coefficients, range limits).  Structural choices (dtype, Euler
+  sequence) are Python values and give one kernel each.
 * Branches are ``dr.select`` (both sides computed, one kept: a NaN in the
-  discarded side is harmless), except the rare path of the normalization,
-  a ``dr.if_stmt``: on LLVM a real branch that SIMD packets of ordinary
+  discarded side is harmless), except the rare paths (extreme norms, tiny
+  operands of multiply and rotate, nearly orthogonal slerp pairs, extrapolated
+  t), each a ``dr.if_stmt``: on LLVM a real branch that SIMD packets of ordinary
   inputs skip.
 * ``dr.maximum``/``dr.minimum`` (and so ``dr.atan``, ``dr.atan2``,
   ``dr.clip``, ``dr.safe_sqrt``) are not used: on the LLVM backend they lower
@@ -38,6 +39,7 @@ import importlib
 import math
 
 import drjit as dr
+import numpy as np
 
 from quatpose._backends._table import euler_axes
 
@@ -66,10 +68,15 @@ def is_double(Float) -> bool:
     return dr.type_v(Float) == dr.VarType.Float64
 
 
-def types(Float):
-    """(ArrayX, UInt32) of the same backend as ``Float``: packet type and index type."""
-    mod = importlib.import_module(Float.__module__)  # drjit.llvm or drjit.cuda
-    return (mod.ArrayXf64 if is_double(Float) else mod.ArrayXf), mod.UInt32
+def module_of(Type):
+    """``drjit.llvm`` or ``drjit.cuda``: the module of ``Type``'s backend (for its other types)."""
+    return importlib.import_module(Type.__module__)
+
+
+def packet_type(Float):
+    """ArrayXf or ArrayXf64 of ``Float``'s backend: the type of packet gathers and scatters."""
+    mod = module_of(Float)
+    return mod.ArrayXf64 if is_double(Float) else mod.ArrayXf
 
 
 # --------------------------------------------------------------------------- memory
@@ -77,15 +84,21 @@ def types(Float):
 
 def load(Float, buf, idx, width: int) -> tuple:
     """Components ``buf[idx*width + k]``, k < width, of a flat array (one packet gather)."""
-    ArrayX, _ = types(Float)
-    packet = dr.gather(ArrayX, buf, idx, shape=(width, dr.width(idx)))
+    packet = dr.gather(packet_type(Float), buf, idx, shape=(width, dr.width(idx)))
     return tuple(packet[k] for k in range(width))
 
 
 def store(Float, buf, idx, comps) -> None:
     """``buf[idx*len(comps) + k] = comps[k]`` (one packet scatter)."""
-    ArrayX, _ = types(Float)
-    dr.scatter(buf, ArrayX([Float(c) for c in comps]), idx)
+    dr.scatter(buf, packet_type(Float)([Float(c) for c in comps]), idx)
+
+
+NO_FLAG = 0xFFFFFFFF  # the flag's value while no lane is bad
+
+
+def bad_flag(UInt32):
+    """The one-element flag of :func:`report_bad`, :data:`NO_FLAG` until a bad lane lowers it."""
+    return dr.opaque(UInt32, NO_FLAG, 1)
 
 
 def report_bad(flag, idx, bad) -> None:
@@ -184,7 +197,7 @@ def prescale(comps):
     component is inf or NaN.  Both masks come from integer compares (DAZ-proof).
     """
     Float = type(comps[0])
-    mod = importlib.import_module(Float.__module__)
+    mod = module_of(Float)
     UInt = mod.UInt64 if is_double(Float) else mod.UInt32
     absmask, mant, top, min_normal, inf_bits, cmax = _BITS64 if is_double(Float) else _BITS32
     mags = [dr.reinterpret_array(UInt, c) & absmask for c in comps]
@@ -296,7 +309,7 @@ def multiply_rounded(a, b):
     subnormal components as 0.
     """
     Float = type(a[0])
-    F64 = Float if is_double(Float) else importlib.import_module(Float.__module__).Float64
+    F64 = Float if is_double(Float) else module_of(Float).Float64
 
     def rounded(x, y, inv_scales=None):
         out = multiply(tuple(F64(c) for c in x), tuple(F64(c) for c in y))
@@ -630,7 +643,7 @@ def _hemisphere(q0, q1):
         extreme = ~((d0 >= lo) & (d0 <= hi) & (d1 >= lo) & (d1 <= hi))
         d = dr.select(extreme, dot(a, b), dot(q0, q1))
     else:
-        F64 = importlib.import_module(Float.__module__).Float64
+        F64 = module_of(Float).Float64
         lo, hi = _FAST_RANGE[False]
 
         def up(v):
@@ -788,41 +801,54 @@ GRID_BLOCK = 8  # times per lane of large grids (best measured: 4 and 16 are slo
 GRID_SMALL = 1 << 15  # outputs below which a grid uses 1 time per lane (a 5x shorter trace)
 
 
-def grid_block_size(outputs: int) -> int:
-    """Times per lane for a grid of ``outputs`` outputs (structural: one kernel per value)."""
-    return GRID_BLOCK if outputs >= GRID_SMALL else 1
+def grid_shape(n_pairs: int, m_times: int) -> tuple[int, int]:
+    """(size, B) of a grid of ``n_pairs`` x ``m_times`` outputs: ``size`` times per lane
+    (structural: one kernel per value) and B = ceil(M / size) lanes per pair, so that the
+    kernel's output is (N, B*size, 4), M rounded up to whole blocks."""
+    size = GRID_BLOCK if n_pairs * m_times >= GRID_SMALL else 1
+    return size, -(-m_times // size)
 
 
-def slerp_grid_block(q0, q1, t, m_times, block, buf, lane, extrapolate=True, size=GRID_BLOCK):
-    """Outputs (pair, j), j in block*size + [0, size), of a slerp grid, per lane.
-
-    One lane per (pair, block of ``size`` times, see :func:`grid_block_size`): the pair's
-    normalization, hemisphere and angle (:func:`slerp_pair_setup`) are computed once per
-    lane and shared by its ``size`` outputs, each of which only evaluates the weights.
-    The outputs go to a buffer padded to whole blocks, (N, B*size, 4), as one unmasked
-    packet scatter per lane at ``buf[lane*4*size:]`` (several scatters into one buffer
-    would each be a kernel of their own); times past M in the last block are computed
-    for t[M-1].  ``extrapolate``: see :func:`slerp_from_record`.  Returns the pair's bad
-    mask.
-    """
-    rec, bad = slerp_pair_setup(q0, q1)
-    Float = type(rec[0])
-    first = block * size
-    last = m_times - 1
-    comps = []
-    for k in range(size):
-        j = first + k
-        comps.extend(slerp_from_record(rec, dr.gather(Float, t, dr.select(j < m_times, j, last)), extrapolate))
-    store(Float, buf, lane, comps)
-    return bad
+def extrapolates(t) -> bool:
+    """The ``extrapolate`` of a grid (structural, see :func:`slerp_from_record`): False only
+    for NumPy times all in [0, 1] (checked on the host: M values)."""
+    return not (isinstance(t, np.ndarray) and bool(t.min() >= 0) and bool(t.max() <= 1))
 
 
-def grid_indices(idx, blocks, inv_blocks, Float64):
-    """(pair, block) = (i // B, i % B) for the lanes of a slerp grid, with B lanes (blocks of
-    times) per pair; B and 1/B as arrays.
+def grid_indices(lane, blocks: int):
+    """(pair, block) = (i // B, i % B) for the UInt32 lanes of a slerp grid, with B = ``blocks``
+    lanes (blocks of times) per pair; B and 1/B enter as arrays (one trace for any B).
 
     floor((i + 0.5) / B) in float64: (i + 0.5)/B is at least 0.5/B away from an integer and
     the product's rounding error is below i 2^-52 / B, so the result is exact for N B < 2^51.
     """
-    pair = type(idx)(dr.floor((Float64(idx) + 0.5) * inv_blocks))
-    return pair, idx - pair * blocks
+    UInt32 = type(lane)
+    Float64 = module_of(UInt32).Float64
+    b = dr.opaque(UInt32, blocks, 1)
+    pair = UInt32(dr.floor((Float64(lane) + 0.5) * dr.opaque(Float64, 1.0 / blocks, 1)))
+    return pair, lane - pair * b
+
+
+def slerp_grid_block(q0, q1, t, m_times: int, block, extrapolate=True, size=GRID_BLOCK):
+    """(outputs, bad) of a slerp grid lane: outputs (pair, j), j in block*size + [0, size),
+    as 4*size components, and the pair's bad mask.
+
+    One lane per (pair, block of ``size`` times, see :func:`grid_shape`; pair and block
+    from :func:`grid_indices`): the pair's normalization, hemisphere and angle
+    (:func:`slerp_pair_setup`) are computed once per lane and shared by its ``size``
+    outputs, each of which only evaluates the weights.  Stored with :func:`store` at the
+    lane, they fill the padded (N, B*size, 4) buffer with one unmasked packet scatter per
+    lane (several scatters into one buffer would each be a kernel of their own); times
+    past M (``m_times``, entering as an array) in the last block are computed for t[M-1].
+    ``extrapolate``: see :func:`slerp_from_record`.
+    """
+    rec, bad = slerp_pair_setup(q0, q1)
+    Float = type(rec[0])
+    m = dr.opaque(type(block), m_times, 1)
+    first = block * size
+    last = m - 1
+    comps = []
+    for k in range(size):
+        j = first + k
+        comps.extend(slerp_from_record(rec, dr.gather(Float, t, dr.select(j < m, j, last)), extrapolate))
+    return tuple(comps), bad

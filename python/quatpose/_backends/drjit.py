@@ -54,7 +54,6 @@ else:
 
 NAME = "drjit"
 
-_NO_FLAG = 0xFFFFFFFF
 # Dr.Jit array sizes are 32-bit; keep every flat buffer of one launch below 2^31 entries.
 _MAX_ENTRIES = 1 << 31
 
@@ -192,7 +191,7 @@ class _Launch:
         self.n = n
         self.idx = dr.arange(device.uint32, n)
         self.check = check
-        self.flag = dr.opaque(device.uint32, _NO_FLAG, 1) if check else None
+        self.flag = _kernels().bad_flag(device.uint32) if check else None
         self._outs = []
         self._keep = []
         self.native = False  # Rows in: tensors out
@@ -270,7 +269,7 @@ class _Launch:
         self._keep.clear()
         if self.check:
             first = int(self.flag.numpy()[0])
-            if first != _NO_FLAG:
+            if first != _kernels().NO_FLAG:
                 raise BadInput(offset + first)
         if self.native:
             module = self.device.module
@@ -306,8 +305,24 @@ def _elementwise(device, dtype, n, widest, body, check, empty_shapes):
     return [_concat(parts) for parts in zip(*results)]
 
 
-def _one(out):
-    return out[0]
+def _simple(device, kernel, inputs, out_shape, check=None):
+    """One output of shape (n, *out_shape): ``kernel(*inputs)`` on the rows of each input
+    (one value per row for (n,) inputs such as t), giving the components, or with ``check``
+    (True/False, None: the op has no bad elements) the components and the bad mask."""
+    x = inputs[0]
+    widest = max([math.prod(a.shape[1:]) for a in inputs] + [math.prod(out_shape)])
+
+    def body(L, lo, hi):
+        out = kernel(*(L.load(a[lo:hi], math.prod(a.shape[1:])) if len(a.shape) > 1 else L.array(a[lo:hi])
+                       for a in inputs))
+        if check is None:
+            L.output(out, (hi - lo, *out_shape))
+        else:
+            out, bad = out
+            L.report(bad)
+            L.output_checked(out, bad, (hi - lo, *out_shape))
+
+    return _elementwise(device, x.dtype, len(x), widest, body, bool(check), [(0, *out_shape)])[0]
 
 
 # --------------------------------------------------------------------------------------
@@ -315,70 +330,32 @@ def _one(out):
 
 
 def multiply(device, a, b):
-    K = _kernels()
-
-    def body(L, lo, hi):
-        L.output(K.multiply_rounded(L.load(a[lo:hi], 4), L.load(b[lo:hi], 4)), (hi - lo, 4))
-
-    return _one(_elementwise(device, a.dtype, len(a), 4, body, False, [(0, 4)]))
+    return _simple(device, _kernels().multiply_rounded, [a, b], (4,))
 
 
 def conjugate(device, q):
-    K = _kernels()
-
-    def body(L, lo, hi):
-        L.output(K.conjugate(L.load(q[lo:hi], 4)), (hi - lo, 4))
-
-    return _one(_elementwise(device, q.dtype, len(q), 4, body, False, [(0, 4)]))
+    return _simple(device, _kernels().conjugate, [q], (4,))
 
 
 def inverse(device, q, check=False):
-    K = _kernels()
-
-    def body(L, lo, hi):
-        out, bad = K.inverse(L.load(q[lo:hi], 4))
-        L.report(bad)
-        L.output_checked(out, bad, (hi - lo, 4))
-
-    return _one(_elementwise(device, q.dtype, len(q), 4, body, check, [(0, 4)]))
+    return _simple(device, _kernels().inverse, [q], (4,), bool(check))
 
 
 def norm(device, q):
     K = _kernels()
-
-    def body(L, lo, hi):
-        L.output((K.norm(L.load(q[lo:hi], 4)),), (hi - lo,))
-
-    return _one(_elementwise(device, q.dtype, len(q), 4, body, False, [(0,)]))
+    return _simple(device, lambda c: (K.norm(c),), [q], ())
 
 
 def normalize(device, q, check=False):
-    K = _kernels()
-
-    def body(L, lo, hi):
-        out, bad = K.normalize_robust(L.load(q[lo:hi], 4))
-        L.report(bad)
-        L.output_checked(out, bad, (hi - lo, 4))
-
-    return _one(_elementwise(device, q.dtype, len(q), 4, body, check, [(0, 4)]))
+    return _simple(device, _kernels().normalize_robust, [q], (4,), bool(check))
 
 
 def left_matrix(device, q):
-    K = _kernels()
-
-    def body(L, lo, hi):
-        L.output(K.left_matrix(L.load(q[lo:hi], 4)), (hi - lo, 4, 4))
-
-    return _one(_elementwise(device, q.dtype, len(q), 16, body, False, [(0, 4, 4)]))
+    return _simple(device, _kernels().left_matrix, [q], (4, 4))
 
 
 def right_matrix(device, q):
-    K = _kernels()
-
-    def body(L, lo, hi):
-        L.output(K.right_matrix(L.load(q[lo:hi], 4)), (hi - lo, 4, 4))
-
-    return _one(_elementwise(device, q.dtype, len(q), 16, body, False, [(0, 4, 4)]))
+    return _simple(device, _kernels().right_matrix, [q], (4, 4))
 
 
 # --------------------------------------------------------------------------------------
@@ -386,36 +363,15 @@ def right_matrix(device, q):
 
 
 def rotate(device, q, v, check=False):
-    K = _kernels()
-
-    def body(L, lo, hi):
-        out, bad = K.rotate(L.load(q[lo:hi], 4), L.load(v[lo:hi], 3))
-        L.report(bad)
-        L.output_checked(out, bad, (hi - lo, 3))
-
-    return _one(_elementwise(device, q.dtype, len(q), 4, body, check, [(0, 3)]))
+    return _simple(device, _kernels().rotate, [q, v], (3,), bool(check))
 
 
 def to_matrix(device, q, check=False):
-    K = _kernels()
-
-    def body(L, lo, hi):
-        out, bad = K.to_matrix(L.load(q[lo:hi], 4))
-        L.report(bad)
-        L.output_checked(out, bad, (hi - lo, 3, 3))
-
-    return _one(_elementwise(device, q.dtype, len(q), 9, body, check, [(0, 3, 3)]))
+    return _simple(device, _kernels().to_matrix, [q], (3, 3), bool(check))
 
 
 def to_matrix4(device, q, translation, check=False):
-    K = _kernels()
-
-    def body(L, lo, hi):
-        out, bad = K.to_matrix4(L.load(q[lo:hi], 4), L.load(translation[lo:hi], 3))
-        L.report(bad)
-        L.output_checked(out, bad, (hi - lo, 4, 4))
-
-    return _one(_elementwise(device, q.dtype, len(q), 16, body, check, [(0, 4, 4)]))
+    return _simple(device, _kernels().to_matrix4, [q, translation], (4, 4), bool(check))
 
 
 def from_matrix(device, m, tol, check=False):
@@ -426,18 +382,11 @@ def from_matrix(device, m, tol, check=False):
         L.report(bad)
         L.output_checked(out, nonfinite, (hi - lo, 4))
 
-    return _one(_elementwise(device, m.dtype, len(m), 9, body, check, [(0, 4)]))
+    return _elementwise(device, m.dtype, len(m), 9, body, check, [(0, 4)])[0]
 
 
 def from_axis_angle(device, axis, angle, check=False):
-    K = _kernels()
-
-    def body(L, lo, hi):
-        out, bad = K.from_axis_angle(L.load(axis[lo:hi], 3), L.array(angle[lo:hi]))
-        L.report(bad)
-        L.output_checked(out, bad, (hi - lo, 4))
-
-    return _one(_elementwise(device, axis.dtype, len(axis), 4, body, check, [(0, 4)]))
+    return _simple(device, _kernels().from_axis_angle, [axis, angle], (4,), bool(check))
 
 
 def to_axis_angle(device, q, check=False):
@@ -455,24 +404,12 @@ def to_axis_angle(device, q, check=False):
 
 def from_euler(device, seq, angles, check=False):
     K = _kernels()
-
-    def body(L, lo, hi):
-        out, bad = K.from_euler(seq, L.load(angles[lo:hi], 3))
-        L.report(bad)
-        L.output_checked(out, bad, (hi - lo, 4))
-
-    return _one(_elementwise(device, angles.dtype, len(angles), 4, body, check, [(0, 4)]))
+    return _simple(device, lambda a: K.from_euler(seq, a), [angles], (4,), bool(check))
 
 
 def to_euler(device, q, seq, check=False):
     K = _kernels()
-
-    def body(L, lo, hi):
-        out, bad = K.to_euler(L.load(q[lo:hi], 4), seq)
-        L.report(bad)
-        L.output_checked(out, bad, (hi - lo, 3))
-
-    return _one(_elementwise(device, q.dtype, len(q), 4, body, check, [(0, 3)]))
+    return _simple(device, lambda c: K.to_euler(c, seq), [q], (3,), bool(check))
 
 
 # --------------------------------------------------------------------------------------
@@ -480,31 +417,17 @@ def to_euler(device, q, seq, check=False):
 
 
 def nlerp(device, q0, q1, t, check=False):
-    K = _kernels()
-
-    def body(L, lo, hi):
-        out, bad = K.nlerp(L.load(q0[lo:hi], 4), L.load(q1[lo:hi], 4), L.array(t[lo:hi]))
-        L.report(bad)
-        L.output_checked(out, bad, (hi - lo, 4))
-
-    return _one(_elementwise(device, q0.dtype, len(q0), 4, body, check, [(0, 4)]))
+    return _simple(device, _kernels().nlerp, [q0, q1, t], (4,), bool(check))
 
 
 def slerp(device, q0, q1, t, check=False):
-    K = _kernels()
-
-    def body(L, lo, hi):
-        out, bad = K.slerp(L.load(q0[lo:hi], 4), L.load(q1[lo:hi], 4), L.array(t[lo:hi]))
-        L.report(bad)
-        L.output_checked(out, bad, (hi - lo, 4))
-
-    return _one(_elementwise(device, q0.dtype, len(q0), 4, body, check, [(0, 4)]))
+    return _simple(device, _kernels().slerp, [q0, q1, t], (4,), bool(check))
 
 
 def slerp_grid(device, q0, q1, t, check=False):
     """out[n, m] = slerp(q0[n], q1[n], t[m]): one launch (per chunk of rows), one lane per
     pair and block of times (8; 1 for small grids, whose cost is the trace: see
-    kernels.grid_block_size): the pair's normalization, hemisphere and angle once per
+    kernels.grid_shape): the pair's normalization, hemisphere and angle once per
     lane, then only the weights per output (kernels.slerp_grid_block),
     written to (N, M rounded up to whole blocks, 4) and, unless M is a multiple of the
     block, copied without the padding.
@@ -515,31 +438,27 @@ def slerp_grid(device, q0, q1, t, check=False):
     dtype = q0.dtype
     if n_pairs == 0 or m_times == 0:
         return np.empty((n_pairs, m_times, 4), dtype)
-    size = K.grid_block_size(n_pairs * m_times)  # times per lane
+    size, blocks = K.grid_shape(n_pairs, m_times)  # times per lane, lanes per pair
     step = _MAX_ENTRIES // 4 - size  # times per launch at most (padded: whole blocks)
     rows = max(1, _MAX_ENTRIES // (4 * (m_times + size)))
     if m_times > step:  # M alone too large: split the times too
         parts = [slerp_grid(device, q0, q1, t[c:c + step], check) for c in range(0, m_times, step)]
         return _concat(parts, axis=1)
     results = []
-    F64 = device.module.Float64
-    blocks = -(-m_times // size)
     padded = blocks * size  # times per pair in the kernel's output, M rounded up
     # Structural: times all in [0, 1] (checked on the host, M values) leave the sincos
     # fallback for extrapolation out of the kernel (8 copies of it to trace per call).
-    extrapolate = not (isinstance(t, np.ndarray) and bool(t.min() >= 0) and bool(t.max() <= 1))
+    extrapolate = K.extrapolates(t)
     with dr.scoped_set_flag(dr.JitFlag.FastMath, False):
         for lo in range(0, n_pairs, rows):
             hi = min(n_pairs, lo + rows)
             pairs = hi - lo
             L = _Launch(device, dtype, pairs * blocks, check)  # one lane per (pair, block of times)
-            pair, block = K.grid_indices(L.idx, dr.opaque(device.uint32, blocks, 1),
-                                         dr.opaque(F64, 1.0 / blocks, 1), F64)
-            buf = dr.empty(L.F, pairs * padded * 4)
-            bad = K.slerp_grid_block(L.load(q0[lo:hi], 4, pair), L.load(q1[lo:hi], 4, pair), L.array(t),
-                                     dr.opaque(device.uint32, m_times, 1), block, buf, L.idx, extrapolate, size)
+            pair, block = K.grid_indices(L.idx, blocks)
+            out, bad = K.slerp_grid_block(L.load(q0[lo:hi], 4, pair), L.load(q1[lo:hi], 4, pair), L.array(t),
+                                          m_times, block, extrapolate, size)
             L.report(bad, index=pair)
-            L._outs.append((buf, (pairs, padded, 4)))
+            L.output(out, (pairs, padded, 4))
             out = L.finish(offset=lo)[0]
             if padded != m_times:  # drop the padding times (a copy)
                 out = np.ascontiguousarray(out[:, :m_times]) if isinstance(out, np.ndarray) else out[:, :m_times]
