@@ -40,8 +40,6 @@ import numpy as np
 from . import _backends
 from . import _validation as v
 
-_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
-
 
 class Native:
     """The arrays of one framework on one device: how the public layer reads, makes and reshapes them.
@@ -529,16 +527,6 @@ def detect(values: dict[str, Any]) -> Native | None:
     return native
 
 
-def _real_dtype(name: str, dtype: np.dtype) -> np.dtype:
-    """The same dtype rules and messages as ``_validation.as_numeric_array``."""
-    if dtype in _FLOATS or dtype.kind in "iu":
-        return dtype
-    if dtype.kind == "f":
-        raise TypeError(f"Expected `{name}` to have dtype float32 or float64 (or an integer dtype), got {dtype}; "
-                        f"cast it first.")
-    raise TypeError(f"Expected `{name}` to be an array of real numbers, got dtype {dtype}.")
-
-
 def prepare(native: Native, geometry: dict[str, tuple[Any, tuple[int, ...]]], params: dict[str, Any],
             bounded: tuple[str, ...], dtype: np.dtype | None = None):
     """``_api._prepare`` for device arrays: ``(dtype, batch, flat, bad parameters)``, all on the device.
@@ -558,7 +546,7 @@ def prepare(native: Native, geometry: dict[str, tuple[Any, tuple[int, ...]]], pa
         if name in native.claimed:
             arrays[name] = native.adopt(name, value)
             shapes[name] = native.shape(arrays[name])
-            kind = _real_dtype(name, native.dtype(arrays[name]))
+            kind = v.check_real_dtype(name, native.dtype(arrays[name]))
             if kind.kind == "f" and name in geometry:
                 decided.append(kind)
         else:  # a Python scalar

@@ -75,17 +75,25 @@ def as_numeric_array(name: str, value: Any) -> np.ndarray:
         array = np.asarray(value)
     except (TypeError, ValueError, RuntimeError) as exc:  # ragged nested lists, odd objects, device tensors
         raise TypeError(f"Expected `{name}` to be an array of real numbers, got {type(value).__name__}: {exc}") from None
-    kind = array.dtype.kind
-    if kind in "iu":
-        return array
-    if kind == "f" and array.dtype in (np.float32, np.float64):
-        return array
+    check_real_dtype(name, array.dtype, f", e.g. `{name}.astype(np.float32)`")
+    return array
+
+
+def check_real_dtype(name: str, dtype: np.dtype, cast_example: str = "") -> np.dtype:
+    """``dtype`` if an op takes it (float32, float64 or an integer dtype), else TypeError.
+
+    The one dtype rule of every input path (NumPy here, native arrays in
+    :mod:`quatpose._native`); ``cast_example`` follows "cast it first" in the message.
+    """
+    kind = dtype.kind
+    if kind in "iu" or (kind == "f" and dtype in (np.float32, np.float64)):
+        return dtype
     if kind == "f":
         raise TypeError(
-            f"Expected `{name}` to have dtype float32 or float64 (or an integer dtype), got {array.dtype}; "
-            f"cast it first, e.g. `{name}.astype(np.float32)`."
+            f"Expected `{name}` to have dtype float32 or float64 (or an integer dtype), got {dtype}; "
+            f"cast it first{cast_example}."
         )
-    raise TypeError(f"Expected `{name}` to be an array of real numbers, got dtype {array.dtype}.")
+    raise TypeError(f"Expected `{name}` to be an array of real numbers, got dtype {dtype}.")
 
 
 def compute_dtype(values: Iterable[Any], arrays: Iterable[np.ndarray]) -> np.dtype:

@@ -566,40 +566,31 @@ def quaternion_call(op: str, inputs: dict, native: bool) -> Callable[[], Any] | 
     def back(q):
         return Q.as_float_array(q)[..., perm_out]
 
+    def rot(q, v):
+        return Q.as_vector_part(q * v * np.conjugate(q))
+
+    def f64(a):
+        return np.asarray(a, np.float64)
+
     slerp = np.slerp_vectorized  # the ufunc numpy-quaternion registers (quaternion.slerp_evaluate is scalar)
-    if op == "multiply":
-        if native:
-            na, nb = qa(I["a"]), qa(I["b"])
-            return lambda: na * nb
-        return lambda: back(qa(I["a"]) * qa(I["b"]))
-    if op == "rotate":
-        def rot(q, v):
-            return Q.as_vector_part(q * v * np.conjugate(q))
-        if native:
-            nq, nv = qa(I["q"]), Q.from_vector_part(np.asarray(I["v"], np.float64))
-            return lambda: rot(nq, nv)
-        return lambda: rot(qa(I["q"]), Q.from_vector_part(np.asarray(I["v"], np.float64)))
-    if op == "to_matrix":
-        if native:
-            nq = qa(I["q"])
-            return lambda: Q.as_rotation_matrix(nq)
-        return lambda: Q.as_rotation_matrix(qa(I["q"]))
-    if op == "from_matrix":
-        if native:
-            m64 = np.asarray(I["m"], np.float64)
-            return lambda: Q.from_rotation_matrix(m64, nonorthogonal=False)
-        return lambda: back(Q.from_rotation_matrix(np.asarray(I["m"], np.float64), nonorthogonal=False))
-    if op == "slerp":
-        if native:
-            n0, n1, nt = qa(I["q0"]), qa(I["q1"]), np.asarray(I["t"], np.float64)
-            return lambda: slerp(n0, n1, nt)
-        return lambda: back(slerp(qa(I["q0"]), qa(I["q1"]), np.asarray(I["t"], np.float64)))
-    if op == "slerp_grid":
-        if native:
-            n0, n1, nt = qa(I["q0"])[:, None], qa(I["q1"])[:, None], np.asarray(I["t"], np.float64)[None, :]
-            return lambda: slerp(n0, n1, nt)
-        return lambda: back(slerp(qa(I["q0"])[:, None], qa(I["q1"])[:, None], np.asarray(I["t"], np.float64)[None, :]))
-    return None
+    # op -> (its arguments as numpy-quaternion takes them, the call, the conversion back to (x, y, z, w) or None)
+    table = {
+        "multiply": (lambda: (qa(I["a"]), qa(I["b"])), lambda a, b: a * b, back),
+        "rotate": (lambda: (qa(I["q"]), Q.from_vector_part(f64(I["v"]))), rot, None),
+        "to_matrix": (lambda: (qa(I["q"]),), Q.as_rotation_matrix, None),
+        "from_matrix": (lambda: (f64(I["m"]),), lambda m: Q.from_rotation_matrix(m, nonorthogonal=False), back),
+        "slerp": (lambda: (qa(I["q0"]), qa(I["q1"]), f64(I["t"])), slerp, back),
+        "slerp_grid": (lambda: (qa(I["q0"])[:, None], qa(I["q1"])[:, None], f64(I["t"])[None, :]), slerp, back),
+    }
+    if op not in table:
+        return None
+    arguments, call, convert = table[op]
+    if native:  # converted once, here
+        args = arguments()
+        return lambda: call(*args)
+    if convert is None:
+        return lambda: call(*arguments())
+    return lambda: convert(call(*arguments()))
 
 
 # ------------------------------------------------------------------------------------ cases

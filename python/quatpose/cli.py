@@ -499,14 +499,15 @@ def _bad_row_error(src_name: str, named: Sequence[tuple[str, np.ndarray]], kind:
     """
     ip = _interpolation()
     from ._validation import ORTHONORMAL_TOL
+    from .reference import matrix_is_bad
 
     tol = ORTHONORMAL_TOL[np.dtype(dtype)]
 
     def refused(rows: np.ndarray) -> np.ndarray:
         if kind == "quaternions":
             return ip._bad_quaternions(rows)
-        if kind == "frames":
-            return ~(ip.orthonormality_error(rows) <= tol) | ~(np.linalg.det(rows.astype(np.float64)) > 0)
+        if kind == "frames":  # the rotation matrix of a frame is its transpose
+            return matrix_is_bad(np.swapaxes(rows, -1, -2), tol)
         return ~np.isfinite(rows).all(axis=-1)
 
     hits = [(int(np.argmax(bad)), k) for k, bad in enumerate(refused(rows) for _, rows in named) if bad.any()]

@@ -339,12 +339,6 @@ def _open_npz(path: str) -> dict[str, _Member]:
                 member_start = info.header_offset + 30 + n_name + n_extra
                 raw.seek(member_start)
                 shape, fortran, dtype, header = _read_npy_header(raw, label)
-                _check_real_dtype(label, dtype)
-                nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
-                if len(header) + nbytes != info.file_size:
-                    raise InputError(f"{label}: its size does not match its header (truncated or corrupted file)")
-                if member_start + info.file_size > size:
-                    raise InputError(f"{label} is truncated")
                 data_offset: int | None = member_start + len(header)
             else:
                 try:
@@ -355,11 +349,13 @@ def _open_npz(path: str) -> dict[str, _Member]:
                     raise
                 except (zipfile.BadZipFile, zlib.error, EOFError, OSError, NotImplementedError, RuntimeError) as exc:
                     raise InputError(f"{label} cannot be read (truncated or corrupted file): {_exc_text(exc)}") from None
-                _check_real_dtype(label, dtype)
-                nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
-                if len(header) + nbytes != info.file_size:
-                    raise InputError(f"{label}: its size does not match its header (truncated or corrupted file)")
                 data_offset = None
+            _check_real_dtype(label, dtype)
+            nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+            if len(header) + nbytes != info.file_size:
+                raise InputError(f"{label}: its size does not match its header (truncated or corrupted file)")
+            if data_offset is not None and data_offset + nbytes > size:  # stored: the data must be in the file
+                raise InputError(f"{label} is truncated")
             members[key] = _Member(path, key, info, shape, fortran=fortran, dtype=dtype,
                                    header_bytes=header, data_offset=data_offset)
     return members
@@ -613,8 +609,6 @@ def _open_pairs_csv(path: str) -> PairSource:
                 rows, lines = [], []
         if rows:
             yield emit()
-        elif n == 0:
-            return
 
     return PairSource(path, kind, n, np.dtype(np.float64), has_p, chunks)
 
