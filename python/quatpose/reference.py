@@ -33,7 +33,7 @@ import functools
 
 import numpy as np
 
-from ._backends._table import OPS, BackendUnavailable, BadInput, euler_axes
+from ._backends._table import OPS, BackendUnavailable, BadInput, euler_axes, float32_and_float64
 
 __all__ = [
     "NAME",
@@ -73,8 +73,7 @@ def describe(device) -> str:
     return f"NumPy {np.__version__} on the host (float64 reference)"
 
 
-def supports_dtype(device, dtype) -> bool:
-    return np.dtype(dtype) in (np.dtype(np.float32), np.dtype(np.float64))
+supports_dtype = float32_and_float64
 
 
 # --------------------------------------------------------------------------------------

@@ -27,11 +27,14 @@ Besides the ops, a backend module defines:
   backend cannot run here.  Results are cached by the registry, not here.
 * ``describe(device) -> str``: one line naming the device (``"PoCL 3.1, Intel
   Xeon (cpu), fp64"``).
-* ``supports_dtype(device, dtype) -> bool``.
+* ``supports_dtype(device, dtype) -> bool`` (:func:`float32_and_float64` for a
+  backend that always has both).
 """
 from __future__ import annotations
 
 from typing import NamedTuple
+
+import numpy as np
 
 OPS: tuple[str, ...] = (
     # algebra
@@ -61,6 +64,11 @@ OPS: tuple[str, ...] = (
 """Names of the ops, in the order the docs list them."""
 
 BACKEND_ATTRIBUTES: tuple[str, ...] = ("NAME", "open_device", "describe", "supports_dtype")
+
+
+def float32_and_float64(device, dtype) -> bool:
+    """``supports_dtype`` of a backend that computes in both dtypes on every device."""
+    return np.dtype(dtype) in (np.dtype(np.float32), np.dtype(np.float64))
 
 
 class BackendUnavailable(RuntimeError):

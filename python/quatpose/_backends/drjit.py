@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._host import cpu_name
-from ._table import BackendUnavailable, BadInput
+from ._table import BackendUnavailable, BadInput, float32_and_float64
 
 try:
     import drjit as dr
@@ -148,8 +148,7 @@ def describe(device: DrJitDevice) -> str:
     return f"Dr.Jit {dr.__version__} CUDA{cuda}, NVIDIA GPU {arch} (cuda), fp64"
 
 
-def supports_dtype(device: DrJitDevice, dtype) -> bool:
-    return np.dtype(dtype) in (np.dtype(np.float32), np.dtype(np.float64))
+supports_dtype = float32_and_float64
 
 
 # --------------------------------------------------------------------------------------

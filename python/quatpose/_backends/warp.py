@@ -43,7 +43,7 @@ import numpy as np
 
 from . import _pool
 from ._host import cpu_name
-from ._table import BackendUnavailable, BadInput, euler_axes
+from ._table import BackendUnavailable, BadInput, euler_axes, float32_and_float64
 
 try:  # the registry turns an ImportError into "cannot import it"; keep ours more specific
     import warp as wp
@@ -163,8 +163,7 @@ def describe(device: WarpDevice) -> str:
     return f"Warp {wp.config.version}, {d.alias} ({d.name}, sm_{d.arch}), fp64"
 
 
-def supports_dtype(device: WarpDevice, dtype) -> bool:
-    return np.dtype(dtype) in (np.dtype(np.float32), np.dtype(np.float64))
+supports_dtype = float32_and_float64
 
 
 # ----------------------------------------------------------------------------------
