@@ -565,11 +565,12 @@ __kernel void qp_nlerp(long n, __global const real *q0, __global const real *q1,
  * sinc-form weights of qp_slerp_weights, out = w0 p + w1 r (not
  * renormalized: t = 0 gives p and t = 1 gives r bit for bit).
  *
- * qp_slerp_run runs the phases of one block of VW pairs, with the rare fix-ups (unsure
- * flips, extrapolated weights) after each phase behind one uniform test.  (Running
- * several blocks side by side, two independent chains of long-latency steps, helped
- * only while a work-item did a single block: qp_slerp's loop over QP_SLERP_CHUNK blocks
- * is faster, the out-of-order core overlapping the iterations.) */
+ * qp_slerp_run runs the phases of nb blocks side by side, with the rare fix-ups (unsure
+ * flips, extrapolated weights) after each phase behind one uniform test.  Two
+ * independent chains of long-latency steps helped while a work-item did a single block
+ * (about 1.3x on AVX-512); since qp_slerp loops over QP_SLERP_CHUNK blocks, one block per
+ * iteration is faster (the out-of-order core overlaps the iterations).  The grid kernel
+ * uses QP_SLERP_BLOCKS blocks of times per work-item. */
 typedef struct {
     qp_quat u0, u1; /* the inputs, float: times powers of two (exact); double: over max|q_i| */
     qp_quat p, r;   /* the units; r flipped onto p's hemisphere by qp_slerp_middle */
@@ -644,43 +645,71 @@ QP_INLINE qp_quat qp_slerp_end(qp_slerp_state *s) {
     return qp_nan_where(s->bad, qp_slerp_mix(s->p, s->r, s->w0, s->w1));
 }
 
-QP_INLINE void qp_slerp_run(qp_slerp_state *s) {
-    if (QP_ANY(s->rescale)) qp_slerp_rescale(s);
-    qp_slerp_units(s);
-    if (QP_ANY(s->unsure)) s->flip = qp_flip_fix(s->u0, s->u1, s->unsure, s->flip);
-    qp_slerp_middle(s);
-    if (QP_ANY(s->far)) qp_slerp_weights_far(s->t, s->phi, s->inv_d, s->far, &s->w0, &s->w1);
+QP_INLINE void qp_slerp_run(qp_slerp_state *s, const int nb) {
+    intv any = (intv)0;
+    for (int k = 0; k < nb; ++k) any |= s[k].rescale;
+    if (QP_ANY(any))
+        for (int k = 0; k < nb; ++k) qp_slerp_rescale(&s[k]);
+    for (int k = 0; k < nb; ++k) qp_slerp_units(&s[k]);
+    any = (intv)0;
+    for (int k = 0; k < nb; ++k) any |= s[k].unsure;
+    if (QP_ANY(any))
+        for (int k = 0; k < nb; ++k) s[k].flip = qp_flip_fix(s[k].u0, s[k].u1, s[k].unsure, s[k].flip);
+    for (int k = 0; k < nb; ++k) qp_slerp_middle(&s[k]);
+    any = (intv)0;
+    for (int k = 0; k < nb; ++k) any |= s[k].far;
+    if (QP_ANY(any))
+        for (int k = 0; k < nb; ++k) qp_slerp_weights_far(s[k].t, s[k].phi, s[k].inv_d, s[k].far, &s[k].w0, &s[k].w1);
 }
 
-/* The pairwise kernel: QP_SLERP_CHUNK blocks of VW elements per work-item, one after the
- * other: a work-item then streams 512 contiguous elements (8 KiB of q0 / q1 / out) on
- * CPUs, which keeps the hardware prefetchers on its streams and PoCL's per-group
- * overhead small (8M elements, AVX-512, 2 cores: about 1.15x over 2 blocks side by side
- * x 16, and 1.25x over 2 blocks per work-item without the loop). */
-QP_INLINE void qp_slerp_block(long n, long e0, __global const real *q0, __global const real *q1,
+/* The pairwise kernel: QP_SLERP_CHUNK super-blocks of QP_PAIR_BLOCKS * VW elements per
+ * work-item, one after the other: a work-item then streams 512 contiguous elements
+ * (8 KiB of q0 / q1 / out) on CPUs, which keeps the hardware prefetchers on its streams
+ * and PoCL's per-group overhead small.  With this loop one block per super-block is the
+ * fastest (8M elements, AVX-512, 2 cores: 1 block x 32 about 1.15x over 2 blocks x 16,
+ * and 1.25x over the former 2 blocks per work-item without the loop): the out-of-order
+ * core overlaps consecutive iterations by itself.  QP_PAIR_BLOCKS stays 1 (the host's
+ * _blocks sizes the range by QP_SLERP_CHUNK alone), but the code keeps its shape: a
+ * straight one-block rewrite, with the full and the tail block as two calls of one
+ * helper, measured 1.12x slower on PoCL (8M float32, 2 cores, 4 alternating runs). */
+#define QP_PAIR_BLOCKS 1
+
+QP_INLINE void qp_slerp_super(long n, long e0, __global const real *q0, __global const real *q1,
                               __global const real *t, __global real *out, __global int *bad, int check) {
-    qp_slerp_state s;
-    qp_slerp_begin(&s, qp_ld4(q0, e0, n), qp_ld4(q1, e0, n), qp_ld1(t, e0, n));
-    qp_slerp_run(&s);
-    qp_quat o = qp_slerp_end(&s);
-    if (check) qp_report(bad, e0, s.bad);
-    qp_st4(out, e0, n, o);
+    qp_slerp_state s[QP_PAIR_BLOCKS];
+    if (e0 + QP_PAIR_BLOCKS * VW <= n) { /* all blocks full */
+        qp_prefetch(q0, 4, e0, QP_PAIR_BLOCKS * VW, n);
+        qp_prefetch(q1, 4, e0, QP_PAIR_BLOCKS * VW, n);
+        qp_prefetch(t, 1, e0, QP_PAIR_BLOCKS * VW, n);
+        for (int k = 0; k < QP_PAIR_BLOCKS; ++k) {
+            long e = e0 + k * VW;
+            qp_slerp_begin(&s[k], qp_ld4(q0, e, n), qp_ld4(q1, e, n), qp_ld1(t, e, n));
+        }
+        qp_slerp_run(s, QP_PAIR_BLOCKS);
+        for (int k = 0; k < QP_PAIR_BLOCKS; ++k) {
+            long e = e0 + k * VW;
+            qp_quat o = qp_slerp_end(&s[k]);
+            if (check) qp_report(bad, e, s[k].bad);
+            qp_st4(out, e, n, o);
+        }
+        return;
+    }
+    /* the end of the range: the (possibly partial) blocks one at a time */
+    for (long e = e0; e < n && e < e0 + QP_PAIR_BLOCKS * VW; e += VW) {
+        qp_slerp_begin(&s[0], qp_ld4(q0, e, n), qp_ld4(q1, e, n), qp_ld1(t, e, n));
+        qp_slerp_run(s, 1);
+        qp_quat o = qp_slerp_end(&s[0]);
+        if (check) qp_report(bad, e, s[0].bad);
+        qp_st4(out, e, n, o);
+    }
 }
 
 __kernel void qp_slerp(long n, __global const real *q0, __global const real *q1, __global const real *t,
                        __global real *out, __global int *bad, int check) {
-    long start = get_global_id(0) * (long)(QP_SLERP_CHUNK * VW);
-    long end = min(n, start + QP_SLERP_CHUNK * VW);
-    for (long e0 = start; e0 < end; e0 += VW) {
-        if (e0 + VW <= n) { /* a full block: prefetch; inlined apart, its loads and stores drop the tail checks */
-            qp_prefetch(q0, 4, e0, VW, n);
-            qp_prefetch(q1, 4, e0, VW, n);
-            qp_prefetch(t, 1, e0, VW, n);
-            qp_slerp_block(n, e0, q0, q1, t, out, bad, check);
-        } else { /* the end of the range */
-            qp_slerp_block(n, e0, q0, q1, t, out, bad, check);
-        }
-    }
+    const long super = QP_PAIR_BLOCKS * VW;
+    long start = get_global_id(0) * (long)(QP_SLERP_CHUNK * super);
+    long end = min(n, start + QP_SLERP_CHUNK * super);
+    for (long e0 = start; e0 < end; e0 += super) qp_slerp_super(n, e0, q0, q1, t, out, bad, check);
 }
 
 /* out[a, b] = slerp(q0[a], q1[a], t[b]), (n, m, 4); the reported bad index is the pair a.
@@ -698,7 +727,7 @@ QP_INLINE void qp_slerp_grid_group(long n, long m, long a0, long j0, __global co
                                    __global int *bad, int check, int stream) {
     qp_slerp_state s;
     qp_slerp_begin(&s, qp_ld4(q0, a0, n), qp_ld4(q1, a0, n), QP_R(0));
-    qp_slerp_run(&s); /* units, flip, phi (and weights for t = 0, unused) of VW pairs */
+    qp_slerp_run(&s, 1); /* units, flip, phi (and weights for t = 0, unused) of VW pairs */
     if (check && j0 == 0) qp_report(bad, a0, s.bad);
     /* the pairs' lanes, to broadcast from */
     qp_lanes px, py, pz, pw, rx, ry, rz, rw, ph, id;
@@ -741,7 +770,7 @@ __kernel void qp_slerp_grid(long n, long m, __global const real *q0, __global co
     long j0 = o - pair * m;
     qp_slerp_state s;
     qp_slerp_begin(&s, qp_ld4(q0, pair, n), qp_ld4(q1, pair, n), QP_R(0));
-    qp_slerp_run(&s); /* units, flip, phi (and weights for t = 0, unused) */
+    qp_slerp_run(&s, 1); /* units, flip, phi (and weights for t = 0, unused) */
     if (check) qp_report(bad, pair, s.bad);
     __global real *row = out + 4 * pair * m;
     realv tt = qp_ld1(t, j0, m), w0, w1;
