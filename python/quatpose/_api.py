@@ -19,6 +19,7 @@ import numpy as np
 
 from . import _validation as v
 from . import _backends
+from . import _dask
 from . import _native
 from ._backends import BadInput
 
@@ -34,8 +35,9 @@ CONVENTIONS = """
 
 
 def _with_conventions(func: Callable) -> Callable:
+    """A public function: the conventions in its docstring, and Dask arrays accepted (quatpose._dask)."""
     func.__doc__ = (func.__doc__ or "").rstrip() + "\n" + CONVENTIONS
-    return func
+    return _dask.accepting(func)
 
 
 #: The NumPy reference computes in float64 with many temporaries per element, so

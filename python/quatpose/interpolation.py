@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from . import _api
+from . import _dask
 from . import _validation as v
 from ._backends import _pool
 
@@ -238,6 +239,7 @@ def from_frames(frames: Any, *, orthonormalize: bool = False, backend: str = "au
                            backend=backend, check=check)
 
 
+@_dask.accepting
 def interpolate(q0: Any, q1: Any, steps: int | None = None, *, t: Any = None, p0: Any = None, p1: Any = None,
                 frames: bool = False, method: str = "slerp", seq: str = "xyz", backend: str = "auto",
                 check: bool = True) -> Poses:

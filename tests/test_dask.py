@@ -1,0 +1,240 @@
+"""Dask arrays through the public API (quatpose._dask): lazy graphs, one backend call per block, the NumPy
+path's results bit for bit and its errors with the index in the whole array.  (The cluster: test_dask_cluster.py.)"""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import quatpose as qp
+from quatpose import reference
+from quatpose.interpolation import Trajectory, interpolate, orthonormality_error
+
+from conftest import backend_or_skip
+
+da = pytest.importorskip("dask.array")
+
+
+def chunked(a, chunks):
+    return da.from_array(np.asarray(a), chunks=chunks)
+
+
+def unit(shape, dtype=np.float32, seed=0):
+    return qp.random(shape, dtype, seed=seed)
+
+
+def frames_of(q):
+    return np.swapaxes(qp.to_matrix(q, backend="numpy"), -1, -2)
+
+
+class Refuses:
+    """A NumPy-like block source whose reading raises: any compute while building a graph shows."""
+
+    def __init__(self, array):
+        self.shape, self.dtype, self.ndim, self._array = array.shape, array.dtype, array.ndim, array
+
+    def __getitem__(self, key):
+        raise AssertionError("read while building the graph")
+
+
+def unreadable(array, chunks):
+    """A Dask array of ``array``'s shape and dtype whose blocks raise when computed."""
+    return da.from_array(Refuses(np.asarray(array)), chunks=chunks, asarray=False, fancy=False)
+
+
+@pytest.fixture(params=["numpy", "opencl"])
+def backend(request):
+    return backend_or_skip(request.param)
+
+
+def test_import_quatpose_does_not_import_dask():
+    code = ("import sys, numpy as np, quatpose\n"
+            "from quatpose.interpolation import interpolate\n"
+            "q = quatpose.random((100,), seed=1)\n"
+            "quatpose.slerp(q, q[::-1], 0.5); interpolate(q, q[::-1], 4)\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed', 'zarr')))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+
+
+# (op, NumPy arguments, Dask chunks per argument (None: stays NumPy), keyword arguments)
+Q = unit((60,))
+Q2 = unit((60,), seed=1)
+V = np.random.default_rng(2).normal(size=(60, 3)).astype(np.float32)
+CASES = {
+    "multiply": (qp.multiply, (Q, Q2), ((16, 4), (25, 2)), {}),
+    "multiply-broadcast": (qp.multiply, (Q[:1], Q2), (None, (16, 4)), {}),
+    "conjugate": (qp.conjugate, (Q,), ((16, 4),), {}),
+    "inverse": (qp.inverse, (Q,), ((16, 4),), {}),
+    "norm": (qp.norm, (Q,), ((16, 4),), {}),
+    "normalize-2d": (qp.normalize, (Q.reshape(6, 10, 4),), ((4, 3, 4),), {}),
+    "left_matrix": (qp.left_matrix, (Q,), ((16, 4),), {}),
+    "right_matrix": (qp.right_matrix, (Q,), ((16, 4),), {}),
+    "rotate": (qp.rotate, (Q, V), ((16, 4), (20, 3)), {}),
+    "rotate-list": (qp.rotate, (Q, [1.0, 2.0, 3.0]), ((16, 4), None), {}),
+    "to_matrix": (qp.to_matrix, (Q,), ((16, 4),), {}),
+    "to_matrix4": (qp.to_matrix4, (Q, V), ((16, 4), (16, 3)), {}),
+    "from_matrix": (qp.from_matrix, (qp.to_matrix(Q, backend="numpy"),), ((16, 3, 3),), {}),
+    "from_matrix-4x4": (qp.from_matrix, (qp.to_matrix4(Q, V, backend="numpy"),), ((16, 2, 4),), {}),
+    "from_matrix-orthonormalize": (qp.from_matrix, (1.01 * qp.to_matrix(Q, backend="numpy"),), ((16, 3, 3),),
+                                   {"orthonormalize": True}),
+    "from_frame": (qp.from_frame, tuple(frames_of(Q)[:, k] for k in range(2)), ((16, 3), (20, 3)), {}),
+    "from_frames": (qp.interpolation.from_frames, (frames_of(Q),), ((16, 3, 3),), {}),
+    "from_axis_angle": (qp.from_axis_angle, (V, np.linspace(-3, 3, 60, dtype=np.float32)), ((16, 3), (30,)), {}),
+    "from_axis_angle-scalar": (qp.from_axis_angle, (V, 0.5), ((16, 3), None), {}),
+    "to_axis_angle": (qp.to_axis_angle, (Q,), ((16, 4),), {}),
+    "from_euler": (lambda a, **k: qp.from_euler("ZYX", a, **k), (V,), ((16, 3),), {}),
+    "to_euler": (lambda q, **k: qp.to_euler(q, "xzx", **k), (Q,), ((16, 4),), {}),
+    "nlerp": (qp.nlerp, (Q, Q2, np.linspace(0, 1, 60, dtype=np.float32)), ((16, 4), (16, 4), (16,)), {}),
+    "slerp": (qp.slerp, (Q, Q2, 0.25), ((16, 4), (16, 4), None), {}),
+    "slerp-float64": (qp.slerp, (Q.astype(np.float64), Q2, [0.25]), ((16, 4), None, None), {}),
+    "slerp-grid": (qp.slerp, (Q[:, None], Q2[:, None], np.linspace(0, 1, 9, dtype=np.float32)),
+                   ((16, 1, 4), (25, 1, 4), (4,)), {}),
+    "slerp-grid-one-pair": (qp.slerp, (Q[0], Q2[0], np.linspace(0, 1, 9, dtype=np.float32)), ((4,), None, (4,)), {}),
+}
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_every_op_gives_the_numpy_paths_result_bit_for_bit(case, backend):
+    op, args, chunks, kwargs = CASES[case]
+    lazy = op(*(a if c is None else chunked(a, c) for a, c in zip(args, chunks)), backend=backend, **kwargs)
+    expected = op(*args, backend=backend, **kwargs)
+    for got, want in zip(lazy if isinstance(lazy, tuple) else (lazy,), expected if isinstance(expected, tuple) else (expected,)):
+        assert isinstance(got, da.Array)
+        assert got.shape == want.shape and got.dtype == want.dtype
+        np.testing.assert_array_equal(got.compute(), want, strict=True)
+
+
+def test_blocks_follow_the_batch_chunks_with_the_components_in_one_chunk():
+    q = chunked(Q.reshape(6, 10, 4), (4, 3, 2))
+    out = qp.to_matrix(q, backend="numpy")
+    assert out.chunks == ((4, 2), (3, 3, 3, 1), (3,), (3,))
+
+
+def test_the_grid_is_chunked_along_both_axes_with_one_kernel_call_per_block(monkeypatch):
+    calls = []
+    grid = reference.slerp_grid
+
+    def recording(device, q0, q1, t, **kwargs):
+        calls.append((q0.shape, q1.shape, t.shape))
+        return grid(device, q0, q1, t, **kwargs)
+
+    t = np.linspace(0, 1, 9, dtype=np.float32)
+    expected = qp.slerp(Q[:, None], Q2[:, None], t, backend="numpy")
+    monkeypatch.setattr(reference, "slerp_grid", recording)
+    out = qp.slerp(chunked(Q[:, None], (25, 1, 4)), Q2[:, None], chunked(t, 4), backend="numpy")
+    assert out.chunks == ((25, 25, 10), (4, 5), (4,))  # a last block of one time is merged: it stays a grid
+    np.testing.assert_array_equal(out.compute(), expected)
+    assert sorted(calls) == sorted(((n, 4), (n, 4), (m,)) for n in (25, 25, 10) for m in (4, 5))
+
+
+def test_one_backend_call_per_block(monkeypatch):
+    calls = []
+    normalize = reference.normalize
+    monkeypatch.setattr(reference, "normalize", lambda device, q, **kw: calls.append(len(q)) or normalize(device, q, **kw))
+    qp.normalize(chunked(Q, (16, 4)), backend="numpy").compute()
+    assert sorted(calls) == [12, 16, 16, 16]
+
+
+def test_nothing_is_computed_while_the_graph_is_built():
+    q0, q1 = unreadable(Q, (16, 4)), unreadable(Q2, (20, 4))
+    lazy = [qp.slerp(q0, q1, 0.5), qp.slerp(q0[:, None], q1[:, None], np.linspace(0, 1, 5)), qp.to_axis_angle(q0)[1],
+            qp.from_matrix(qp.to_matrix4(q0, unreadable(V, 16))), interpolate(q0, q1, 4, p0=V, p1=V).p,
+            interpolate(q0, q1, t=unreadable(np.linspace(0, 1, 5), 2), method="nlerp").q]
+    for array in lazy:
+        with pytest.raises(AssertionError, match="read while building"):
+            array.compute()
+
+
+def error_of(compute):
+    with pytest.raises(ValueError) as info:
+        compute()
+    return str(info.value)
+
+
+def bad_rows(array, rows, value=0.0):
+    out = np.array(array, copy=True)
+    out[rows] = value
+    return out
+
+
+# (op on NumPy-or-Dask arguments, NumPy arguments with one bad element, Dask chunks per argument)
+T9 = np.linspace(0, 1, 9, dtype=np.float32)
+ERRORS = {
+    "normalize": (qp.normalize, (bad_rows(Q, 37),), ((16, 4),)),
+    "normalize-2d": (qp.normalize, (bad_rows(Q.reshape(6, 10, 4), (4, 7)),), ((4, 3, 4),)),
+    "rotate-broadcast-q": (qp.rotate, (bad_rows(Q[:1], 0), V), (None, (16, 3))),
+    "slerp-t": (qp.slerp, (Q, Q2, bad_rows(np.linspace(0, 1, 60, dtype=np.float32), 41, 2e4)), ((16, 4), None, (16,))),
+    "slerp-t-broadcast": (qp.slerp, (Q.reshape(6, 10, 4), Q2.reshape(6, 10, 4), bad_rows(T9[:1].repeat(10), 6, np.inf)),
+                          ((4, 3, 4), (4, 3, 4), None)),
+    "slerp-grid-q": (qp.slerp, (bad_rows(Q[:, None], 37), Q2[:, None], T9), ((16, 1, 4), None, (4,))),
+    "slerp-grid-t": (qp.slerp, (Q[:, None], Q2[:, None], bad_rows(T9, 6, np.nan)), ((16, 1, 4), None, (4,))),
+    "nlerp": (qp.nlerp, (Q, bad_rows(Q2, 50, np.nan), 0.5), ((16, 4), (25, 4), None)),
+    "from_axis_angle": (qp.from_axis_angle, (V, bad_rows(np.ones(60, np.float32), 33, np.inf)), ((16, 3), (16,))),
+    "from_matrix": (qp.from_matrix, (bad_rows(qp.to_matrix(Q, backend="numpy"), 21, 0.5),), ((16, 3, 3),)),
+    "from_matrix-4x4": (qp.from_matrix, (bad_rows(qp.to_matrix4(Q, backend="numpy"), (45, 3, 0), 0.5),), ((16, 4, 4),)),
+    "from_matrix-orthonormalize": (lambda m: qp.from_matrix(m, orthonormalize=True),
+                                   (bad_rows(qp.to_matrix(Q, backend="numpy"), 21),), ((16, 3, 3),)),
+    "interpolate": (lambda a, b: interpolate(a, b, 5).q, (Q, bad_rows(Q2, 44)), ((16, 4), (16, 4))),
+    "interpolate-nlerp-t": (lambda a, b: interpolate(a, b, t=bad_rows(T9, 7, 1e5), method="nlerp").q, (Q, Q2),
+                            ((16, 4), (16, 4))),
+    "interpolate-frames": (lambda a, b: interpolate(a, b, 3, frames=True).q,
+                           (frames_of(Q), bad_rows(frames_of(Q2), (50, 1, 1), 2.0)), ((16, 3, 3), (16, 3, 3))),
+    "interpolate-times": (lambda a, b, t: interpolate(a, b, t=t).q, (Q, Q2, bad_rows(T9, 5, np.nan)),
+                          ((16, 4), (16, 4), (4,))),
+    "interpolate-frame-lerp": (lambda a, b: interpolate(a, b, 3, frames=True, method="frame-lerp").q,
+                               (frames_of(Q), bad_rows(frames_of(Q2), 50, np.nan)), ((16, 3, 3), (16, 3, 3))),
+}
+
+
+@pytest.mark.parametrize("case", ERRORS)
+def test_a_bad_element_raises_the_numpy_paths_error_with_its_index_in_the_whole_array(case):
+    op, args, chunks = ERRORS[case]
+    expected = error_of(lambda: op(*args))
+    lazy = op(*(a if c is None else chunked(a, c) for a, c in zip(args, chunks)))  # building raises nothing
+    assert error_of(lazy.compute) == expected
+
+
+def test_shape_and_dtype_errors_are_raised_while_building_with_the_numpy_paths_messages():
+    q = chunked(Q, 16)
+    for call in (lambda a: qp.multiply(a, a[:7]), lambda a: qp.rotate(a, a), lambda a: qp.slerp(a, a, [0.5, 0.2]),
+                 lambda a: interpolate(a, a[:, :3], 4), lambda a: interpolate(a, a, 4, p0=a[:, :3]),
+                 lambda a: qp.to_euler(a, "xxy")):
+        with pytest.raises(ValueError) as numpy_path:
+            call(Q)
+        with pytest.raises(ValueError) as dask_path:
+            call(q)
+        assert str(dask_path.value) == str(numpy_path.value)
+    with pytest.raises(TypeError, match="float16"):
+        qp.normalize(q.astype(np.float16))
+    with pytest.raises(ValueError, match="Unknown backend"):
+        qp.normalize(q, backend="cuda")
+
+
+def test_interpolate_returns_lazy_poses_that_match_the_numpy_path(backend):
+    p0, p1 = V, V[::-1]
+    for method in ("slerp", "nlerp", "frame-lerp", "euler-lerp"):
+        lazy = interpolate(chunked(Q, (16, 4)), Q2, 6, p0=chunked(p0, 20), p1=p1, method=method, backend=backend)
+        want = interpolate(Q, Q2, 6, p0=p0, p1=p1, method=method, backend=backend)
+        assert lazy.method == method and lazy.shape == want.shape
+        for name in ("t", "q", "p", "frames"):
+            got, expected = getattr(lazy, name), getattr(want, name)
+            assert (got is None) == (expected is None), name
+            if got is not None:
+                assert isinstance(got, da.Array)
+                np.testing.assert_array_equal(got.compute(), expected, strict=True)
+        np.testing.assert_array_equal(lazy.to_matrix4(backend=backend).compute(), want.to_matrix4(backend=backend))
+
+
+def test_interpolate_chunks_the_times_when_they_are_a_dask_array():
+    t = np.linspace(-0.5, 1.5, 11)
+    lazy = interpolate(chunked(Q, 25), Q2[0], t=chunked(t, 4), backend="numpy")
+    assert lazy.q.chunks == ((25, 25, 10), (4, 4, 3), (4,))
+    np.testing.assert_array_equal(lazy.q.compute(), interpolate(Q, Q2[0], t=t, backend="numpy").q)
+
+
+def test_functions_without_a_lazy_form_refuse_dask_arrays():
+    with pytest.raises(TypeError, match="`frames` is a Dask array.*frames.compute()"):
+        orthonormality_error(chunked(frames_of(Q), 16))
