@@ -1,0 +1,133 @@
+"""Pose jobs past one machine: zarr stores in and out, computed by Dask on a cluster or on local threads.
+
+:func:`interpolate_store` is ``quatpose interpolate`` as a Dask job: the pairs
+are read from a zarr store (or given as arrays) in blocks of pairs, each
+block is interpolated where it is computed (the backend is resolved there)
+and its poses are written to the output store by the same task, so no
+process holds more than a few blocks.  :func:`client` gives the
+``distributed.Client`` of a local cluster (``"local"``, ``"local:N"``) or of
+a running scheduler (its address).  A worker that dies mid-job costs the
+recomputation of its blocks: the scheduler gives them to another worker (or
+to the one its nanny restarts) and the store ends complete.
+
+Needs the ``dask`` extra: ``pip install 'quatpose[dask]'``.  See docs/scale.md
+for multi-node clusters.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import time
+from dataclasses import dataclass
+from typing import Any, Iterator, Mapping
+
+import numpy as np
+
+from . import io as qio
+from . import zarr_io
+
+__all__ = ["BLOCK_POSES", "Job", "client", "interpolate_store"]
+
+BLOCK_POSES = 1 << 20
+"""Poses per block by default (the CLI's chunk): 16 MiB of float32 quaternions."""
+
+
+@contextlib.contextmanager
+def client(spec: str = "local", **cluster_options: Any) -> Iterator[Any]:
+    """A ``distributed.Client`` for ``spec``, closed (with the cluster it started) when the block ends.
+
+    ``"local"`` starts a ``LocalCluster`` of one single-threaded worker process
+    per CPU, ``"local:N"`` of N; ``cluster_options`` go to ``LocalCluster``
+    (``memory_limit=``, ...).  Anything else is the address of a running
+    scheduler (``"tcp://10.0.0.5:8786"``, ``"10.0.0.5:8786"``).
+    """
+    if not isinstance(spec, str) or not spec:
+        raise ValueError(f"Expected a Dask scheduler address or 'local[:N]', got {spec!r}.")
+    import distributed
+
+    name, _, count = spec.partition(":")
+    if name == "local":
+        if count and not (count.isdigit() and int(count) > 0):
+            raise ValueError(f"Expected 'local' or 'local:N' with N >= 1 workers, got {spec!r}.")
+        options = {"n_workers": int(count) if count else os.cpu_count() or 1, "threads_per_worker": 1,
+                   "processes": True, "dashboard_address": None, **cluster_options}
+        with distributed.LocalCluster(**options) as cluster, distributed.Client(cluster) as c:
+            yield c
+        return
+    try:
+        connected = distributed.Client(spec, timeout="10s")
+    except (OSError, TimeoutError) as exc:
+        raise ValueError(f"Cannot reach the Dask scheduler at {spec!r}: {exc}") from None
+    with connected:
+        yield connected
+
+
+@dataclass(frozen=True)
+class Job:
+    """What :func:`interpolate_store` wrote."""
+
+    output: str
+    n: int  # pairs
+    m: int  # times
+    dtype: np.dtype
+    members: tuple[str, ...]
+    seconds: float
+
+    @property
+    def poses(self) -> int:
+        return self.n * self.m
+
+
+def _sources(source: Any, scalar_first: bool) -> tuple[str, dict[str, Any], np.dtype, list[str]]:
+    """(kind, arrays, file dtype, input paths) of a pair store path or a mapping of arrays."""
+    if isinstance(source, Mapping):
+        kind = "frames" if "frames0" in source else "quaternions"
+        rotations = ("frames0", "frames1") if kind == "frames" else ("q0", "q1")
+        dtype = qio._default_dtype(np.dtype(getattr(source[k], "dtype", np.float64)) for k in rotations if k in source)
+        return kind, dict(source), dtype, []
+    store = zarr_io.open_pairs(source, scalar_first=scalar_first)
+    return store.kind, store.dask(), store.file_dtype, [store.path]
+
+
+def interpolate_store(source: Any, output: Any, *, steps: int | None = None, t: Any = None, method: str = "slerp",
+                      seq: str = "xyz", dtype: Any = None, matrices: bool = False, scalar_first: bool = False,
+                      backend: str = "auto", chunk: int | None = None, force: bool = False, client: Any = None) -> Job:
+    """Interpolate the pose pairs of ``source`` into the zarr store ``output``; what ``quatpose interpolate`` does.
+
+    ``source`` is a pair store (:func:`quatpose.zarr_io.open_pairs`) or a mapping
+    ``{"q0", "q1"[, "p0", "p1"]}`` (or ``frames0``, ``frames1``) of NumPy or Dask
+    arrays.  ``output`` gets ``t`` (M,), ``q`` (N, M, 4) ((w, x, y, z) with
+    ``scalar_first``), ``p`` (N, M, 3) with positions and ``R`` (N, M, 3, 3)
+    with ``matrices``, in ``dtype`` (default: the input's), in blocks of
+    ``chunk`` pairs (default: about :data:`BLOCK_POSES` poses); ``steps``, ``t``,
+    ``method``, ``seq`` and ``backend`` as for
+    :func:`quatpose.interpolation.interpolate`.  Computed on ``client`` (a
+    ``distributed.Client``, see :func:`client`), else on Dask's default
+    scheduler.  A bad pose raises its ValueError with the pair's index in the
+    whole input; ``output`` is then left as it was.
+    """
+    import dask
+    import dask.array as da
+
+    from .interpolation import _steps_or_times, interpolate
+
+    started = time.perf_counter()
+    kind, arrays, file_dtype, inputs = _sources(source, scalar_first)
+    zarr_io.check_store_path(output, force=force, inputs=inputs)
+    dtype = np.dtype(dtype or file_dtype)
+    m = int(t.shape[0]) if isinstance(t, da.Array) else len(_steps_or_times(steps, t))
+    rows = max(1, int(chunk) if chunk else BLOCK_POSES // m)
+    arrays = {key: (a if isinstance(a, da.Array) else da.asarray(a)).astype(dtype).rechunk({0: rows})
+              for key, a in arrays.items()}
+    r0, r1 = (arrays.pop(k) for k in (("frames0", "frames1") if kind == "frames" else ("q0", "q1")))
+    poses = interpolate(r0, r1, steps, t=t, frames=kind == "frames", method=method, seq=seq, backend=backend,
+                        **arrays)
+    members = {"t": poses.t, "q": poses.q[..., [3, 0, 1, 2]] if scalar_first else poses.q, "p": poses.p,
+               "R": poses.to_matrix(backend=backend) if matrices else None}
+    members = {key: a for key, a in members.items() if a is not None}
+    with zarr_io.output_store(output, force=force, inputs=inputs) as store:
+        targets = [store.array(key, a.shape, tuple(c[0] for c in a.chunks), a.dtype) for key, a in members.items()]
+        writes = da.store(list(members.values()), targets, lock=False, compute=False)  # each block: None
+        dask.compute(writes, **({} if client is None else {"scheduler": client}))
+    return Job(os.fspath(output), int(r0.shape[0]), int(poses.t.shape[0]), dtype, tuple(members),
+               time.perf_counter() - started)
