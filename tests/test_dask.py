@@ -238,3 +238,93 @@ def test_interpolate_chunks_the_times_when_they_are_a_dask_array():
 def test_functions_without_a_lazy_form_refuse_dask_arrays():
     with pytest.raises(TypeError, match="`frames` is a Dask array.*frames.compute()"):
         orthonormality_error(chunked(frames_of(Q), 16))
+
+
+B, K = 30, 5
+KEYS = qp.random((B, K), np.float32, seed=3)
+KEY_TIMES = np.cumsum(np.random.default_rng(0).uniform(0.5, 1.5, size=(B, K)), axis=1)
+KEY_P = np.random.default_rng(1).normal(size=(B, K, 3)).astype(np.float32)
+SAMPLES = np.linspace(-0.5, 7.5, 23)
+PER_ROW = np.sort(np.random.default_rng(5).uniform(0, 7, size=(B, 17)), axis=1)
+
+
+def assert_same_sampling(lazy_traj, traj, times, lazy_times):
+    got, want = lazy_traj(lazy_times), traj(times)
+    assert isinstance(got.q, da.Array) and got.method == want.method
+    for name in ("t", "q", "p"):
+        np.testing.assert_array_equal(getattr(got, name).compute(), getattr(want, name), strict=True)
+    for rate in ("velocity", "angular_velocity"):
+        np.testing.assert_array_equal(getattr(lazy_traj, rate)(lazy_times).compute(), getattr(traj, rate)(times),
+                                      strict=True)
+
+
+@pytest.mark.parametrize("method, positions", [("slerp", "linear"), ("squad", "catmull-rom")])
+def test_trajectories_sample_dask_times_in_blocks(backend, method, positions):
+    traj = Trajectory(KEY_TIMES, KEYS, KEY_P, method=method, positions=positions, backend=backend)
+    assert_same_sampling(traj, traj, SAMPLES, chunked(SAMPLES, 7))
+    assert_same_sampling(traj, traj, PER_ROW, chunked(PER_ROW, (7, 5)))
+    assert traj(chunked(SAMPLES, 7)).q.chunks == ((B,), (7, 7, 7, 2), (4,))
+
+
+@pytest.mark.parametrize("method, positions", [("slerp", "linear"), ("squad", "catmull-rom")])
+def test_trajectories_of_dask_keyframes_are_set_up_and_sampled_in_blocks_of_trajectories(backend, method, positions):
+    options = dict(method=method, positions=positions, backend=backend)
+    traj = Trajectory(KEY_TIMES, KEYS, KEY_P, **options)
+    lazy = Trajectory(chunked(KEY_TIMES, (8, K)), chunked(KEYS, (8, 2, 4)), KEY_P, **options)
+    assert isinstance(lazy, Trajectory) and lazy.batch == B and lazy.dtype == traj.dtype
+    np.testing.assert_array_equal(lazy.p.compute(), traj.p)
+    assert_same_sampling(lazy, traj, SAMPLES, SAMPLES)
+    assert_same_sampling(lazy, traj, PER_ROW, chunked(PER_ROW, (10, 5)))
+    assert lazy(SAMPLES).q.chunks == ((8, 8, 8, 6), (23,), (4,))
+    shared = Trajectory(KEY_TIMES[0], chunked(KEYS, (8, K, 4)), **options)
+    np.testing.assert_array_equal(shared(SAMPLES).q.compute(), Trajectory(KEY_TIMES[0], KEYS, **options)(SAMPLES).q)
+
+
+def test_trajectories_compute_nothing_while_the_graph_is_built():
+    lazy = Trajectory(unreadable(KEY_TIMES, (8, K)), unreadable(KEYS, (8, K, 4)), method="squad")
+    for result in (lazy(SAMPLES).q, lazy.angular_velocity(unreadable(SAMPLES, 5)),
+                   Trajectory(KEY_TIMES, KEYS)(unreadable(PER_ROW, 10)).q):
+        with pytest.raises(AssertionError, match="read while building"):
+            result.compute()
+
+
+def with_bad(array, index, value):
+    out = np.array(array, copy=True)
+    out[index] = value
+    return out
+
+
+TRAJECTORY_ERRORS = {
+    "zero keyframe": (with_bad(KEYS, (21, 3), 0), KEY_TIMES, SAMPLES),
+    "keyframe times not increasing": (KEYS, with_bad(KEY_TIMES, (17, 3), KEY_TIMES[17, 2]), SAMPLES),
+    "keyframe times not finite": (KEYS, with_bad(KEY_TIMES, (26, 1), np.inf), SAMPLES),
+    "shared keyframe times not increasing": (KEYS, with_bad(KEY_TIMES[0], 2, KEY_TIMES[0, 1]), SAMPLES),
+    "sample times not finite": (KEYS, KEY_TIMES, with_bad(SAMPLES, 19, np.nan)),
+    "per-row sample times not finite": (KEYS, KEY_TIMES, with_bad(PER_ROW, (22, 12), np.nan)),
+}
+
+
+@pytest.mark.parametrize("case", TRAJECTORY_ERRORS)
+def test_a_bad_keyframe_or_sample_time_raises_the_numpy_paths_error_with_its_index(case):
+    keys, key_times, samples = TRAJECTORY_ERRORS[case]
+    expected = error_of(lambda: Trajectory(key_times, keys, method="squad")(samples))
+    key_chunks = (8,) + key_times.shape[1:]
+    lazy = Trajectory(chunked(key_times, key_chunks), chunked(keys, (8, K, 4)), method="squad")
+    assert error_of(lambda: lazy(samples).q.compute()) == expected
+    if "sample" in case:
+        eager = Trajectory(key_times, keys, method="squad")
+        assert error_of(lambda: eager(chunked(samples, (8,) + samples.shape[1:])).q.compute()) == expected
+
+
+def test_trajectory_shape_errors_come_while_building():
+    with pytest.raises(ValueError, match="no positions"):
+        Trajectory(chunked(KEY_TIMES, 8), chunked(KEYS, 8)).velocity(SAMPLES)
+    with pytest.raises(ValueError, match="no positions"):
+        Trajectory(KEY_TIMES, KEYS).velocity(chunked(SAMPLES, 8))
+    for times in (chunked(PER_ROW[:5], 5), PER_ROW[:5]):
+        with pytest.raises(ValueError, match=r"Expected `times` to have shape \(M,\) or \(30, M\), got \(5, 17\)"):
+            Trajectory(chunked(KEY_TIMES, 8), KEYS)(times)
+    with pytest.raises(ValueError, match=r"Expected `times` to have shape \(5,\) or \(30, 5\)"):
+        Trajectory(chunked(KEY_TIMES[:, :4], 8), KEYS)
+    with pytest.raises(ValueError, match="Unknown `method`"):
+        Trajectory(chunked(KEY_TIMES, 8), KEYS, method="cubic")

@@ -89,24 +89,28 @@ def accepting(func: Callable) -> Callable:
 class _Relocation:
     """How a block's error message becomes the whole array's.
 
-    ``shape`` is the batch shape of the whole result; a message about argument
-    ``name`` indexes the batch dims ``spaces[name]`` (default: all of them),
-    and the argument is broadcast along the dims not in ``spans[name]``
+    ``shape`` is the batch shape of the whole result, followed by ``components``
+    more axes that messages may index but that every block holds whole (a
+    trajectory's keyframes).  A message about argument ``name`` with n
+    coordinates indexes the first of ``spaces[name]`` (tuples of axes of
+    ``shape``) with n axes, a flat index the first of them (default: the batch
+    axes); the argument is broadcast along the axes not in ``spans[name]``
     (default: none), where the NumPy path reports coordinate 0 whatever the
     block's offset.
     """
 
     shape: tuple[int, ...]
-    spaces: dict[str, tuple[int, ...]] = field(default_factory=dict)
+    spaces: dict[str, tuple[tuple[int, ...], ...]] = field(default_factory=dict)
     spans: dict[str, tuple[int, ...]] = field(default_factory=dict)
+    components: int = 0
 
     def _dims(self, name: str, count: int | None) -> tuple[int, ...] | None:
-        """The dims a message about ``name`` with ``count`` coordinates (None: a flat index) indexes."""
-        dims = self.spaces.get(name)
-        if dims is not None and (count is None or len(dims) == count):
-            return dims
-        every = tuple(range(len(self.shape)))
-        return every if count is None or count == len(every) else None
+        """The axes a message about ``name`` with ``count`` coordinates (None: a flat index) indexes."""
+        for dims in self.spaces.get(name, ()):
+            if count is None or len(dims) == count:
+                return dims
+        batch = tuple(range(len(self.shape) - self.components))
+        return batch if count is None or count == len(batch) else None
 
     def _shift(self, name: str, dims: tuple[int, ...], coords, origin: tuple[int, ...]) -> tuple[int, ...]:
         spans = self.spans.get(name, dims)
@@ -119,25 +123,27 @@ class _Relocation:
         if named is None:
             return exc
         name = named.group(1)
+        whole = self.shape[len(self.shape) - self.components:]
+        origin, local = tuple(origin) + (0,) * self.components, tuple(local) + whole
 
         def flat(match: re.Match) -> str:
             index, coords = int(match.group(1)), match.group(2)
             dims = self._dims(name, None if coords is None else coords.count(",") + 1)
-            if not dims:
-                return match.group(0)
-            whole = tuple(self.shape[d] for d in dims)
+            if not dims or not any(origin[d] for d in dims if d in self.spans.get(name, dims)):
+                return match.group(0)  # nothing to shift (on a component axis, a broadcast one or the first block)
+            sizes = tuple(self.shape[d] for d in dims)
             if coords is None:  # a flat index without its coordinates (1-D, or as nearest_rotation words it)
                 where = np.unravel_index(index, tuple(local[d] for d in dims))
-                return f"index {int(np.ravel_multi_index(self._shift(name, dims, where, origin), whole))}"
+                return f"index {int(np.ravel_multi_index(self._shift(name, dims, where, origin), sizes))}"
             where = self._shift(name, dims, coords.split(","), origin)
-            return v._where(int(np.ravel_multi_index(where, whole)), whole)
+            return v._where(int(np.ravel_multi_index(where, sizes)), sizes)
 
-        def multi(match: re.Match, name: str = name) -> str:
+        def multi(match: re.Match) -> str:
             coords = match.group(2).split(",")
-            dims = self._dims(match.group(1) or name, len(coords))
+            dims = self._dims(name, len(coords))
             if dims is None:
                 return match.group(0)
-            shifted = ", ".join(map(str, self._shift(match.group(1) or name, dims, coords, origin)))
+            shifted = ", ".join(map(str, self._shift(name, dims, coords, origin)))
             return f"{match.group(1)}[{shifted}]" if match.group(1) else f"index {shifted}"
 
         relocated = _SUBSCRIPT.sub(multi, _MULTI_INDEX.sub(multi, _FLAT_INDEX.sub(flat, message)))
@@ -154,9 +160,18 @@ _SUBSCRIPT = re.compile(r"(\w+)\[(\d+(?:, \d+)*)\]")
 
 def _call_block(place: tuple, *blocks: Any, call: Callable, names: tuple[str, ...], literals: dict,
                 members: tuple[str, ...] | None, relocation: _Relocation) -> tuple:
-    """One block: ``call`` on the NumPy blocks (and the literal arguments); its results as a tuple."""
+    """One block: ``call`` on the NumPy blocks (and the literal arguments); its results as a tuple.
+
+    Each argument comes as nested one-element lists, one level per component axis (one chunk each):
+    unwrapped, not concatenated, which would copy it.
+    """
+    arrays = []
+    for block in blocks:
+        while isinstance(block, list):
+            (block,) = block
+        arrays.append(block)
     try:
-        out = call(**literals, **dict(zip(names, blocks)))
+        out = call(**literals, **dict(zip(names, arrays)))
     except ValueError as exc:
         raise relocation.error(exc, *place) from None
     if members is not None:  # a Poses: its arrays
@@ -172,6 +187,7 @@ class _Graph:
     arrays: dict[str, Any] = field(default_factory=dict)  # name -> Dask array
     indices: dict[str, tuple[int, ...]] = field(default_factory=dict)
     literals: dict[str, Any] = field(default_factory=dict)
+    constants: dict[str, Any] = field(default_factory=dict)  # name -> a Delayed every block gets whole
 
     def add(self, name: str, array: Any, dims: tuple[int, ...], components: int) -> None:
         """``array`` whose batch axes are the result's ``dims``, followed by ``components`` axes (one chunk)."""
@@ -200,9 +216,10 @@ class _Graph:
         tmp = da.blockwise(
             _call_block, batch_ind, ArrayValuesDep(chunks, places), batch_ind,
             *itertools.chain.from_iterable(zip(arrays, self.indices.values())),
-            call=call, names=tuple(self.arrays), literals=self.literals, members=members, relocation=relocation,
+            *itertools.chain.from_iterable((c, None) for c in self.constants.values()),
+            call=call, names=tuple(self.arrays) + tuple(self.constants), literals=self.literals, members=members, relocation=relocation,
             token=f"quatpose-{token}", new_axes={d: self.batch[d] for d in range(nb) if d not in chunkss},
-            concatenate=True, align_arrays=False, meta=np.empty((0,) * nb, dtype))
+            concatenate=False, align_arrays=False, meta=np.empty((0,) * nb, dtype))
         return [tmp.map_blocks(operator.getitem, i, new_axis=list(range(nb, nb + len(trailing))) or None,
                                chunks=chunks + tuple((s,) for s in trailing), token=f"quatpose-{token}-{i}",
                                meta=np.empty((0,) * (nb + len(trailing)), dtype))
@@ -302,7 +319,8 @@ def _build_op(call: Callable, arguments: dict[str, Any]):
     t_shape = batches.get("t")
     if call.__name__ == "slerp" and "t" in graph.arrays and _grid(arguments, stand_ins["t"]):
         # slerp's grid kernel: its messages index the pairs (the q batch without its last axis of 1) or the times
-        spaces = {"q0": tuple(range(nb - 1)), "q1": tuple(range(nb - 1)), "t": (nb - 1,)}
+        pairs = (tuple(range(nb - 1)),)
+        spaces = {"q0": pairs, "q1": pairs, "t": ((nb - 1,),)}
         graph.arrays["t"] = _without_single_chunks(graph.arrays["t"], len(t_shape) - 1)
     outs = graph.run(call, call.__name__, dtype, op.outputs, _Relocation(batch, spaces, spans))
     return tuple(outs) if len(outs) > 1 else outs[0]
@@ -368,10 +386,172 @@ def _build_interpolate(call: Callable, arguments: dict[str, Any]):
     graph.add("t", t_array, (1,), 0)
     members = ("q",) + (("p",) if "p0" in trailing else ()) + (("frames",) if method == "frame-lerp" else ())
     outputs = {"q": (4,), "p": (3,), "frames": (3, 3)}
-    spaces = {"q0": (0,), "q1": (0,), "p0": (0,), "p1": (0,), "t": (1,), "matrix": (0, 1)}
+    spaces = {**dict.fromkeys(("q0", "q1", "p0", "p1"), ((0,),)), "t": ((1,),), "matrix": ((0, 1),)}
     outs = dict(zip(members, graph.run(call, "interpolate", dtype, tuple(outputs[m] for m in members),
                                        _Relocation(graph.batch, spaces, spans), members)))
-    return ip.Poses(t=t_array.astype(dtype), method=method, **outs)
+    return ip.Poses(t=_times_like(t_array, _interpolated_times, np.dtype(dtype)), method=method, **outs)
+
+
+def _times_like(times: Any, of_block: Callable, dtype: np.dtype) -> Any:
+    """The sample times as the NumPy path returns them: ``of_block`` (the real function on a stand-in of one pose
+    pair or one trajectory, O(M) work) over the blocks of ``times``."""
+    out = of_block(np.zeros(1), dtype)
+    return times.map_blocks(of_block, dtype, dtype=out.dtype, meta=np.empty((0,) * times.ndim, out.dtype))
+
+
+def _interpolated_times(t: np.ndarray, dtype: np.dtype) -> np.ndarray:
+    from .interpolation import interpolate
+
+    identity = np.array([0, 0, 0, 1], dtype)
+    return interpolate(identity, identity, t=t, backend="numpy").t
+
+
+# --------------------------------------------------------------------------- trajectories
+
+
+def sampling(method: Callable) -> Callable:
+    """A sampling method of Trajectory (``__call__``, ``velocity``, ``angular_velocity``) also taking Dask sample
+    times: blocks of the times (along M; (B, M) times whole along B), the NumPy trajectory in every block."""
+
+    @functools.wraps(method)
+    def wrapper(self, times: Any):
+        if not is_dask_array(times):
+            return method(self, times)
+        stand_in = _sample_times(self.batch, times)
+        method(self, np.zeros(stand_in.shape[:-1] + (0,)))  # what does not depend on the times: velocity's positions
+        times = times if times.ndim else times[None]
+        graph = _Graph((self.batch, stand_in.shape[-1]))
+        graph.add("times", times.rechunk({0: -1}) if times.ndim == 2 else times, tuple(range(2 - times.ndim, 2)), 0)
+        graph.constants["trajectory"] = importlib.import_module("dask").delayed(self, pure=False)
+        graph.literals["what"] = method.__name__
+        relocation = _Relocation(graph.batch, {"times": ((1,), (0, 1))})
+        return _sampled(self, method.__name__, times, graph, relocation, _evaluate, self.p is not None)
+
+    return wrapper
+
+
+def _sample_times(batch: int, times: Any) -> np.ndarray:
+    """The stand-in of sample times for a trajectory of ``batch`` rows, checked: (M,) or (batch, M)."""
+    from .interpolation import _shape_error
+
+    stand_in = _stand_in("times", times)
+    stand_in = stand_in if stand_in.ndim else stand_in[None]
+    if not (stand_in.ndim == 1 or (stand_in.ndim == 2 and stand_in.shape[0] == batch)):
+        raise _shape_error("times", f"(M,) or ({batch}, M)", stand_in)
+    return stand_in
+
+
+def _sampled(trajectory: Any, what: str, times: Any, graph: _Graph, relocation: _Relocation, call: Callable,
+             positions: bool):
+    """The lazy result of ``trajectory.what(times)``: a Poses for ``__call__``, else (B, M, 3) velocities."""
+    from .interpolation import Poses
+
+    if what != "__call__":
+        return graph.run(call, what.strip("_"), trajectory.dtype, ((3,),), relocation)[0]
+    members = ("q", "p") if positions else ("q",)
+    outs = dict(zip(members, graph.run(call, "trajectory", trajectory.dtype, ((4,), (3,))[:len(members)],
+                                       relocation, members)))
+    return Poses(t=_times_like(times, _sampled_times, trajectory.dtype), method=trajectory.method, **outs)
+
+
+@functools.cache
+def trajectory_class(base: type) -> type:
+    """The Trajectory of Dask keyframes (``Trajectory.__new__`` picks it when times, q or p is a Dask array)."""
+
+    class LazyTrajectory(base):
+        """Keyframes as Dask arrays, in blocks of trajectories (B; the K keyframes of each in one chunk).
+
+        Shapes, dtypes and names are checked now; each block of trajectories is
+        set up (normalized, made sign continuous, squad's controls) and sampled
+        by one Trajectory where it is computed, so the set-up arrays (``q``,
+        ``controls``, ...) are not held here.  Sampling returns Dask arrays
+        (sample times (M,) whole in each block, or (B, M) in the keyframes'
+        blocks of trajectories); an element the set-up refuses raises its
+        ValueError, index in the whole array, when they are computed.
+        """
+
+        def __init__(self, times, q, p=None, *, method="slerp", positions="linear", backend="auto", check=True):
+            from . import interpolation as ip
+
+            self.method = ip._method("method", method, ip.TRAJECTORY_METHODS)
+            self.positions = ip._method("positions", positions, ip.POSITION_METHODS)
+            _check_literals({"backend": backend})
+            self.backend, self.check = backend, check
+            keys = {"times": times, "q": q, "p": p}
+            stand_ins = {name: _stand_in(name, a) for name, a in keys.items() if a is not None}
+            single = stand_ins["q"].ndim == 2 and stand_ins["q"].shape[1] == 4
+            if not single and (stand_ins["q"].ndim != 3 or stand_ins["q"].shape[2] != 4):
+                raise ip._shape_error("q", "(B, K, 4) or (K, 4)", stand_ins["q"])
+            b, k = (1,) + stand_ins["q"].shape[:1] if single else stand_ins["q"].shape[:2]
+            if k < 2:
+                raise ValueError(f"A trajectory needs at least 2 keyframes; `q` has shape "
+                                 f"{v._shape_str(stand_ins['q'].shape)}.")
+            if p is not None and stand_ins["p"].shape not in ((k, 3), (b, k, 3), (1, k, 3)):
+                raise ip._shape_error("p", f"({b}, {k}, 3) or ({k}, 3) to match `q`", stand_ins["p"])
+            if stand_ins["times"].shape not in ((k,), (b, k)):
+                raise ip._shape_error("times", f"({k},) or ({b}, {k}) to match `q` {v._shape_str(stand_ins['q'].shape)}",
+                                      stand_ins["times"])
+            self.dtype = v.compute_dtype([q, p] if p is not None else [q],
+                                         [stand_ins["q"]] + ([stand_ins["p"]] if p is not None else []))
+            self._b, self._keys = b, {name: (a if is_dask_array(a) else _as_dask(name, a, stand_ins[name], None))
+                                      for name, a in keys.items() if a is not None}
+            if single:
+                self._keys["q"] = self._keys["q"][None]
+            da = _dask_array()
+            self.times = self._keys["times"].astype(np.float64)
+            self.p = None if p is None else da.broadcast_to(self._keys["p"], (b, k, 3)).astype(self.dtype)
+
+        @property
+        def batch(self) -> int:
+            return self._b
+
+        def __call__(self, times):
+            return self._sample("__call__", times)
+
+        def velocity(self, times):
+            if self.p is None:
+                base.velocity.__wrapped__(self, times)  # raises: no positions
+            return self._sample("velocity", times)
+
+        def angular_velocity(self, times):
+            return self._sample("angular_velocity", times)
+
+        def _sample(self, what: str, times):
+            stand_in = _sample_times(self._b, times)
+            times = times if is_dask_array(times) else _as_dask("times", times, stand_in, None)
+            times = times if times.ndim else times[None]
+            graph = _Graph((self._b, stand_in.shape[-1]))
+            for name, array in self._keys.items():
+                per_row = array.ndim == (2 if name == "times" else 3)
+                graph.add("key_" + name, array, (0,) if per_row else (), array.ndim - per_row)
+            graph.add("times", times.rechunk({times.ndim - 1: -1}), tuple(range(2 - times.ndim, 2)), 0)
+            graph.literals.update(what=what, method=self.method, positions=self.positions, backend=self.backend,
+                                  check=self.check)
+            # messages index the keyframes (B, K) or the sample times (B, M); their M axis is one chunk
+            keyframes = (0, 2)
+            relocation = _Relocation(graph.batch + (self._keys["q"].shape[1],),
+                                     {"q": (keyframes,), "times": ((2,), keyframes)}, components=1)
+            return _sampled(self, what, times, graph, relocation, _evaluate_keys, "p" in self._keys)
+
+    return LazyTrajectory
+
+
+def _evaluate_keys(key_times, key_q, times, what, key_p=None, **options):
+    """One block of trajectories: set up from its keyframes and sampled."""
+    from .interpolation import Trajectory
+
+    return getattr(Trajectory(key_times, key_q, key_p, **options), what)(times)
+
+
+def _evaluate(trajectory: Any, times: np.ndarray, what: str):
+    return getattr(trajectory, what)(times)
+
+
+def _sampled_times(times: np.ndarray, dtype: np.dtype) -> np.ndarray:
+    from .interpolation import Trajectory
+
+    stand_in = Trajectory([0.0, 1.0], np.array([[0, 0, 0, 1]] * 2, dtype), backend="numpy")
+    return stand_in(times.reshape(-1)).t.reshape(times.shape)
 
 
 _BUILDERS: dict[str, Callable] = {**{name: _build_op for name in OPS}, "interpolate": _build_interpolate}

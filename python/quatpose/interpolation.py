@@ -453,6 +453,11 @@ class Trajectory:
     angular velocity there is zero.  The dtype follows ``q`` (and ``p``).
     """
 
+    def __new__(cls, times: Any = None, q: Any = None, p: Any = None, **options: Any):
+        if cls is Trajectory and any(_dask.is_dask_array(a) for a in (times, q, p)):
+            return super().__new__(_dask.trajectory_class(cls))  # keyframes in blocks, see its doc
+        return super().__new__(cls)
+
     def __init__(self, times: Any, q: Any, p: Any = None, *, method: str = "slerp", positions: str = "linear",
                  backend: str = "auto", check: bool = True):
         self.method = _method("method", method, TRAJECTORY_METHODS)
@@ -591,6 +596,7 @@ class Trajectory:
         q = _api.slerp(a, bb, w.astype(self.dtype), backend=be, check=False)
         return q, (a, bb, w)
 
+    @_dask.sampling
     def __call__(self, times: Any) -> Poses:
         """Poses at the sample times (M,) or (B, M): ``q`` (B, M, 4), ``p`` (B, M, 3) or None."""
         s, seg, u, _, h = self._locate(times)
@@ -618,6 +624,7 @@ class Trajectory:
                        + (u3 - u2) * mb)
         return out.astype(self.dtype)
 
+    @_dask.sampling
     def velocity(self, times: Any) -> np.ndarray:
         """Linear velocity (B, M, 3) of the positions per unit time (zero outside [t_0, t_{K−1}])."""
         if self.p is None:
@@ -626,6 +633,7 @@ class Trajectory:
         out = self._positions(seg, u, h, derivative=True)
         return np.where(inside[..., None], out, 0).astype(self.dtype)
 
+    @_dask.sampling
     def angular_velocity(self, times: Any) -> np.ndarray:
         """Angular velocity (B, M, 3) in the world frame (F), rad per unit time; analytic for both methods.
 

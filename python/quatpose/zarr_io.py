@@ -223,7 +223,7 @@ def open_keyframes(path: Any, *, scalar_first: bool = False) -> KeyframeStore:
 def _compressor():
     from zarr.codecs import BloscCodec
 
-    return BloscCodec(cname="lz4", clevel=5, shuffle="bitshuffle")
+    return BloscCodec(cname="lz4", clevel=1, shuffle="bitshuffle")
 
 
 COMPRESSOR = "Blosc lz4 (level 5) with bit shuffle"
