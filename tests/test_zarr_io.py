@@ -122,3 +122,47 @@ def test_client_specs_are_checked(spec):
     with pytest.raises(ValueError, match="local"):
         with scale.client(spec):
             pass
+
+
+@pytest.mark.parametrize("shared", [True, False])
+def test_trajectory_store_samples_like_the_library(tmp_path, shared):
+    from quatpose.interpolation import Trajectory
+
+    b, k = 9, 4
+    keys = qp.random((b, k), np.float32, seed=4)
+    key_times = np.cumsum(np.random.default_rng(1).uniform(0.5, 2, size=(b, k)), axis=1)
+    key_times = key_times[0] if shared else key_times
+    p = np.random.default_rng(2).normal(size=(b, k, 3)).astype(np.float32)
+    path = write_store(tmp_path / "keys.zarr", chunks=4, times=key_times, q=keys, p=p)
+    job = scale.trajectory_store(path, tmp_path / "out.zarr", steps=6, method="squad", positions="catmull-rom",
+                                 angular_velocity=True, chunk=4, backend="numpy")
+    assert (job.n, job.m, job.members) == (b, 6, ("t", "q", "p", "omega"))
+    samples = np.linspace(key_times[..., 0], key_times[..., -1], 6, axis=-1)
+    traj = Trajectory(key_times, keys, p, method="squad", positions="catmull-rom", backend="numpy")
+    want = traj(samples)
+    out = zarr.open_group(tmp_path / "out.zarr", mode="r")
+    for key, expected in (("t", want.t), ("q", want.q), ("p", want.p), ("omega", traj.angular_velocity(samples))):
+        np.testing.assert_array_equal(out[key][...], expected, strict=True)
+    job = scale.trajectory_store({"times": key_times, "q": keys}, tmp_path / "two.zarr", times=[0.5, 1.5], chunk=4,
+                                 backend="numpy")
+    np.testing.assert_array_equal(zarr.open_group(tmp_path / "two.zarr", mode="r")["q"][...],
+                                  Trajectory(key_times, keys, backend="numpy")([0.5, 1.5]).q)
+
+
+def test_stores_iterate_in_chunks_like_the_npz_sources(tmp_path):
+    pairs = zarr_io.open_pairs(write_store(tmp_path / "in.zarr", q0=Q0[:, [3, 0, 1, 2]], q1=Q1[:, [3, 0, 1, 2]],
+                                           p0=P0, p1=-P0), scalar_first=True)
+    chunks = list(pairs.chunks(16, np.float64))
+    assert [c.start for c in chunks] == [0, 16, 32] and [len(c) for c in chunks] == [16, 16, 8]
+    np.testing.assert_array_equal(np.concatenate([c.r1 for c in chunks]), Q1.astype(np.float64))
+    np.testing.assert_array_equal(np.concatenate([c.p1 for c in chunks]), -P0.astype(np.float64))
+    keys = qp.random((5, 3), np.float32, seed=2)
+    per_row = np.cumsum(np.ones((5, 3)), axis=1)
+    store = zarr_io.open_keyframes(write_store(tmp_path / "k.zarr", times=per_row, q=keys, p=np.zeros((5, 3, 3))))
+    parts = list(store.chunks(2))
+    assert [p[0] for p in parts] == [0, 2, 4]
+    np.testing.assert_array_equal(np.concatenate([p[1] for p in parts]), per_row)
+    np.testing.assert_array_equal(np.concatenate([p[2] for p in parts]), keys)
+    single = zarr_io.open_keyframes(write_store(tmp_path / "one.zarr", times=per_row[0], q=keys[0]))
+    ((start, times, rot, pos),) = single.chunks(10)
+    assert start == 0 and rot.shape == (1, 3, 4) and pos is None and times.dtype == np.float64

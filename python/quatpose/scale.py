@@ -3,8 +3,9 @@
 :func:`interpolate_store` is ``quatpose interpolate`` as a Dask job: the pairs
 are read from a zarr store (or given as arrays) in blocks of pairs, each
 block is interpolated where it is computed (the backend is resolved there)
-and its poses are written to the output store by the same task, so no
-process holds more than a few blocks.  :func:`client` gives the
+and its poses are written to the output store as soon as they are made, so
+no process holds more than a few blocks.  :func:`trajectory_store` is
+``quatpose trajectory`` the same way, in blocks of trajectories.  :func:`client` gives the
 ``distributed.Client`` of a local cluster (``"local"``, ``"local:N"``) or of
 a running scheduler (its address).  A worker that dies mid-job costs the
 recomputation of its blocks: the scheduler gives them to another worker (or
@@ -26,7 +27,7 @@ import numpy as np
 from . import io as qio
 from . import zarr_io
 
-__all__ = ["BLOCK_POSES", "Job", "client", "interpolate_store"]
+__all__ = ["BLOCK_POSES", "Job", "client", "interpolate_store", "trajectory_store"]
 
 BLOCK_POSES = 1 << 20
 """Poses per block by default (the CLI's chunk): 16 MiB of float32 quaternions."""
@@ -94,9 +95,9 @@ def interpolate_store(source: Any, output: Any, *, steps: int | None = None, t: 
                       backend: str = "auto", chunk: int | None = None, force: bool = False, client: Any = None) -> Job:
     """Interpolate the pose pairs of ``source`` into the zarr store ``output``; what ``quatpose interpolate`` does.
 
-    ``source`` is a pair store (:func:`quatpose.zarr_io.open_pairs`) or a mapping
-    ``{"q0", "q1"[, "p0", "p1"]}`` (or ``frames0``, ``frames1``) of NumPy or Dask
-    arrays.  ``output`` gets ``t`` (M,), ``q`` (N, M, 4) ((w, x, y, z) with
+    ``source`` is a pair store (:func:`quatpose.zarr_io.open_pairs`, read
+    (w, x, y, z) with ``scalar_first``) or a mapping ``{"q0", "q1"[, "p0",
+    "p1"]}`` (or ``frames0``, ``frames1``) of NumPy or Dask arrays, scalar last.  ``output`` gets ``t`` (M,), ``q`` (N, M, 4) ((w, x, y, z) with
     ``scalar_first``), ``p`` (N, M, 3) with positions and ``R`` (N, M, 3, 3)
     with ``matrices``, in ``dtype`` (default: the input's), in blocks of
     ``chunk`` pairs (default: about :data:`BLOCK_POSES` poses); ``steps``, ``t``,
@@ -106,7 +107,6 @@ def interpolate_store(source: Any, output: Any, *, steps: int | None = None, t: 
     scheduler.  A bad pose raises its ValueError with the pair's index in the
     whole input; ``output`` is then left as it was.
     """
-    import dask
     import dask.array as da
 
     from .interpolation import _steps_or_times, interpolate
@@ -122,12 +122,83 @@ def interpolate_store(source: Any, output: Any, *, steps: int | None = None, t: 
     r0, r1 = (arrays.pop(k) for k in (("frames0", "frames1") if kind == "frames" else ("q0", "q1")))
     poses = interpolate(r0, r1, steps, t=t, frames=kind == "frames", method=method, seq=seq, backend=backend,
                         **arrays)
-    members = {"t": poses.t, "q": poses.q[..., [3, 0, 1, 2]] if scalar_first else poses.q, "p": poses.p,
-               "R": poses.to_matrix(backend=backend) if matrices else None}
+    members = {"t": poses.t, "q": poses.q, "p": poses.p, "R": poses.to_matrix(backend=backend) if matrices else None}
+    written = _write(members, output, scalar_first, force, inputs, client)
+    return Job(os.fspath(output), int(r0.shape[0]), int(poses.t.shape[-1]), dtype, written,
+               time.perf_counter() - started)
+
+
+def _write(members: dict[str, Any], output: Any, scalar_first: bool, force: bool, inputs: list[str],
+           client: Any) -> tuple[str, ...]:
+    """Compute the Dask arrays ``members`` (None: not written) into the new store ``output``, block by block."""
+    import dask
+    import dask.array as da
+
     members = {key: a for key, a in members.items() if a is not None}
+    if scalar_first:
+        members["q"] = members["q"][..., [3, 0, 1, 2]]
     with zarr_io.output_store(output, force=force, inputs=inputs) as store:
         targets = [store.array(key, a.shape, tuple(c[0] for c in a.chunks), a.dtype) for key, a in members.items()]
         writes = da.store(list(members.values()), targets, lock=False, compute=False)  # each block: None
         dask.compute(writes, **({} if client is None else {"scheduler": client}))
-    return Job(os.fspath(output), int(r0.shape[0]), int(poses.t.shape[0]), dtype, tuple(members),
-               time.perf_counter() - started)
+    return tuple(members)
+
+
+def _keyframe_sources(source: Any, scalar_first: bool) -> tuple[dict[str, Any], np.dtype, list[str]]:
+    """(arrays with a batch axis, file dtype, input paths) of a keyframe store path or a mapping of arrays."""
+    if isinstance(source, Mapping):
+        rotations = "frames" if "frames" in source else "q"
+        arrays = dict(source)
+        if np.ndim(arrays[rotations]) == (3 if rotations == "frames" else 2):  # one trajectory
+            arrays = {k: (a if k == "times" else a[None]) for k, a in arrays.items()}
+        return arrays, qio._default_dtype([np.dtype(getattr(source[rotations], "dtype", np.float64))]), []
+    store = zarr_io.open_keyframes(source, scalar_first=scalar_first)
+    return store.dask(), store.file_dtype, [store.path]
+
+
+def trajectory_store(source: Any, output: Any, *, times: Any = None, steps: int | None = None, method: str = "slerp",
+                     positions: str = "linear", dtype: Any = None, matrices: bool = False,
+                     angular_velocity: bool = False, scalar_first: bool = False, backend: str = "auto",
+                     chunk: int | None = None, force: bool = False, client: Any = None) -> Job:
+    """Sample the keyframe trajectories of ``source`` into the zarr store ``output``; what ``quatpose trajectory``
+    does.
+
+    ``source`` is a keyframe store (:func:`quatpose.zarr_io.open_keyframes`) or a
+    mapping ``{"times", "q"[, "p"]}`` (or ``frames``) of NumPy or Dask arrays.
+    The samples are ``times`` (M,) shared by all trajectories, or ``steps`` M
+    evenly spaced from each trajectory's first to its last keyframe time.
+    ``output`` gets ``t`` ((M,), or (B, M) for per-trajectory samples), ``q``
+    (B, M, 4), ``p`` (B, M, 3) with positions, ``R`` with ``matrices``,
+    ``omega`` (B, M, 3) with ``angular_velocity``; blocks of ``chunk``
+    trajectories (default: about :data:`BLOCK_POSES` samples).  Otherwise as
+    :func:`interpolate_store`; ``method``, ``positions`` as for
+    :class:`quatpose.interpolation.Trajectory`.
+    """
+    import dask.array as da
+
+    from .interpolation import Trajectory, from_frames
+
+    started = time.perf_counter()
+    arrays, file_dtype, inputs = _keyframe_sources(source, scalar_first)
+    zarr_io.check_store_path(output, force=force, inputs=inputs)
+    if (times is None) == (steps is None):
+        raise ValueError("Pass exactly one of `times` (the sample times, shared) or `steps` (M per trajectory).")
+    dtype = np.dtype(dtype or file_dtype)
+    m = len(times) if times is not None else int(steps)
+    rows = max(1, int(chunk) if chunk else BLOCK_POSES // max(1, m))
+    arrays = {k: da.asarray(a).astype(np.float64 if k == "times" else dtype) for k, a in arrays.items()}
+    arrays = {k: a.rechunk({0: rows}) if a.ndim > 1 or k != "times" else a for k, a in arrays.items()}
+    key_times = arrays["times"]
+    rotations = from_frames(arrays["frames"], backend=backend) if "frames" in arrays else arrays["q"]
+    traj = Trajectory(key_times, rotations, arrays.get("p"), method=method, positions=positions, backend=backend)
+    if times is not None:
+        samples = np.asarray(times, np.float64)
+    else:  # each trajectory's span, as the CLI samples it
+        span = (lambda kt: np.linspace(kt[0], kt[-1], m)) if key_times.ndim == 1 else \
+            (lambda kt: np.linspace(kt[:, 0], kt[:, -1], m, axis=-1))
+        samples = key_times.map_blocks(span, chunks=key_times.chunks[:-1] + ((m,),), dtype=np.float64)
+    poses = traj(samples)
+    members = {"t": poses.t, "q": poses.q, "p": poses.p, "R": poses.to_matrix(backend=backend) if matrices else None,
+               "omega": traj.angular_velocity(samples) if angular_velocity else None}
+    written = _write(members, output, scalar_first, force, inputs, client)
+    return Job(os.fspath(output), traj.batch, m, dtype, written, time.perf_counter() - started)

@@ -133,6 +133,17 @@ class PairStore:
         rotations = self.kind == "quaternions" and self.scalar_first
         return {key: _lazy(a, rows, dtype, rotations and key in ("q0", "q1")) for key, a in self._arrays.items()}
 
+    def chunks(self, size: int, dtype: Any = None) -> Iterator[qio.PairChunk]:
+        """The pairs in chunks of ``size`` rows as :class:`quatpose.io.PairChunk` (scalar last, ``dtype``, default
+        the store's), read one chunk at a time: the same iteration as a ``.npz`` or ``.csv`` source."""
+        dtype = np.dtype(dtype or self.file_dtype)
+        first, second = _PAIR_KINDS[self.kind]
+        for start in range(0, self.n, max(1, int(size))):
+            rows = {key: np.array(a[start:start + size], dtype=dtype, order="C") for key, a in self._arrays.items()}
+            if self.kind == "quaternions" and self.scalar_first:
+                rows.update({key: qio.to_scalar_last(rows[key]) for key in (first, second)})
+            yield qio.PairChunk(start, rows[first], rows[second], rows.get("p0"), rows.get("p1"))
+
 
 _PAIR_KINDS = {"quaternions": ("q0", "q1"), "frames": ("frames0", "frames1")}
 
@@ -180,6 +191,27 @@ class KeyframeStore:
                          else dtype, key == "q" and self.scalar_first)
             out[key] = lazy[None] if self.single and per_row else lazy
         return out
+
+    @property
+    def times(self) -> np.ndarray:
+        """The keyframe times, (K,) or (B, K), float64, read whole (B·K values)."""
+        return np.asarray(self._arrays["times"][...], dtype=np.float64)
+
+    def chunks(self, size: int, dtype: Any = None) -> Iterator[tuple[int, np.ndarray, np.ndarray, np.ndarray | None]]:
+        """(start, times (K,) or (b, K) float64, rotations (b, K, 4|3, 3), positions (b, K, 3) or None) for chunks
+        of ``size`` trajectories, rotations and positions in ``dtype`` (default: the store's), q scalar last."""
+        dtype = np.dtype(dtype or self.file_dtype)
+        key = "q" if self.kind == "quaternions" else "frames"
+        times = self.times if self.shared_times else None
+        for start in range(0, self.b, max(1, int(size))):
+            rows = slice(None) if self.single else slice(start, start + size)
+            rot = np.array(self._arrays[key][rows], dtype=dtype, order="C")
+            pos = np.array(self._arrays["p"][rows], dtype=dtype, order="C") if self.has_positions else None
+            if self.single:
+                rot, pos = rot[None], None if pos is None else pos[None]
+            if key == "q" and self.scalar_first:
+                rot = qio.to_scalar_last(rot)
+            yield start, (times if times is not None else np.asarray(self._arrays["times"][rows], np.float64)), rot, pos
 
 
 def open_keyframes(path: Any, *, scalar_first: bool = False) -> KeyframeStore:
