@@ -74,10 +74,11 @@ class NumpyAdapter:
         func = getattr(self.module, op)
         device = self.device
         api = importlib.import_module("quatpose._api")
-        in_chunks, chunk = getattr(api, "_in_chunks", None), getattr(api, "REFERENCE_CHUNK", None)
-        work = len(args[0]) * (len(args[2]) if op == "slerp_grid" else 1)
-        if in_chunks is not None and chunk is not None and work > chunk:
-            return lambda: in_chunks(func, device, op, args, kwargs, work)
+        spec = importlib.import_module("quatpose.ops").OPS[op]
+        limit = self.module.BATCH_LIMIT
+        work = len(args[0]) * (len(args[-1]) if spec.grid else 1)
+        if work > limit:
+            return lambda: api._in_chunks(func, device, spec, args, kwargs, limit)
         return lambda: func(device, *args, **kwargs)
 
     def copy(self, nbytes: int) -> list[tuple[str, Fn, int]]:

@@ -494,7 +494,7 @@ def from_axis_angle(axis, angle):
 
 
 def to_axis_angle(q):
-    """((axis), angle, bad): angle = 2 atan2(|r|, w) in [0, pi] after w >= 0; axis (1, 0, 0) at 0.
+    """(((axis), angle), bad): angle = 2 atan2(|r|, w) in [0, pi] after w >= 0; axis (1, 0, 0) at 0.
 
     |r| and r/|r| use the exact prescale, so that tiny angles (r ~ 1e-20 in float32) keep
     their axis instead of squaring into subnormals.
@@ -508,7 +508,7 @@ def to_axis_angle(q):
     angle = 2.0 * atan2(s, w)
     r = inv_sqrt(cc)
     axis = (dr.select(ident, 1.0, c[0] * r), dr.select(ident, 0.0, c[1] * r), dr.select(ident, 0.0, c[2] * r))
-    return axis, angle, bad
+    return (axis, angle), bad
 
 
 # --------------------------------------------------------------------------- Euler angles
@@ -548,7 +548,7 @@ def _sparse_multiply(a, b):
     return out
 
 
-def from_euler(seq: str, angles):
+def from_euler(angles, seq: str):
     """(q, bad) from Euler angles ``(a, b, c)``; ``seq`` is part of the trace (24 kernels).
 
     Extrinsic "abc": q = q_c(c) q_b(b) q_a(a); intrinsic "ABC": q = q_A(a) q_B(b) q_C(c).

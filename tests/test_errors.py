@@ -692,12 +692,12 @@ def test_host_arrays_of_the_backends_own_types_are_accepted(any_backend):
 
 def test_reference_runs_in_bounded_chunks(monkeypatch):
     """The NumPy backend processes big batches in chunks; results and the first bad index are unchanged."""
-    from quatpose import _api
+    from quatpose import reference
 
     q0, q1, t = make_args("slerp", (1000,), np.float64, seed=18)
     whole = {op: outputs(CALL[op](make_args(op, (1000,), np.float64, seed=19), backend="numpy")) for op in OPS}
     whole_slerp = quatpose.slerp(q0, q1, t, backend="numpy")
-    monkeypatch.setattr(_api, "REFERENCE_CHUNK", 96)
+    monkeypatch.setattr(reference, "BATCH_LIMIT", 96)
     for op in OPS:
         got = outputs(CALL[op](make_args(op, (1000,), np.float64, seed=19), backend="numpy"))
         for g, w in zip(got, whole[op]):

@@ -13,13 +13,14 @@ Every function here follows the same three steps (see docs/architecture.md):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
 from . import _validation as v
 from . import _backends
 from . import _native
+from . import ops
 from ._backends import BadInput
 
 CONVENTIONS = """
@@ -38,11 +39,6 @@ def _with_conventions(func: Callable) -> Callable:
     return func
 
 
-#: The NumPy reference computes in float64 with many temporaries per element, so
-#: ``_run`` feeds it batches of at most this many output elements (bounded memory:
-#: see docs/errors.md).  Kernel backends take the whole batch in one launch.
-REFERENCE_CHUNK = 1 << 16
-
 _PARAMETER_HINT = {
     "t": "extrapolating that far is not meaningful (the error grows like |t| times the rounding error)",
     "angle": "reduce it modulo 2π first, e.g. np.remainder(angle, 2 * np.pi): the same rotation",
@@ -50,15 +46,26 @@ _PARAMETER_HINT = {
 }
 
 
+class _BadParameter(NamedTuple):
+    """Out-of-range elements of one bounded parameter, found on the host before any kernel runs."""
+
+    name: str
+    mask: np.ndarray  # flat over ``shape``
+    view: np.ndarray  # the input broadcast to ``shape`` (+ its trailing shape), for the message
+    shape: tuple[int, ...]  # the batch, or a grid's times (M,)
+    axis: int  # the output axis the mask runs along: 0 the batch, 1 a grid's times
+
+
 @dataclass
 class _Prepared:
     dtype: np.dtype
     batch: tuple[int, ...]
     flat: dict[str, np.ndarray]
-    #: parameters with out-of-range elements: (name, flat bad mask over the batch, broadcast view of the input)
-    bad_parameters: list[tuple[str, np.ndarray, np.ndarray]] = field(default_factory=list)
+    bad_parameters: list[_BadParameter] = field(default_factory=list)
     #: the inputs' framework and device when they are native arrays (see quatpose._native), else None
     native: Any = None
+    #: spec argument name -> the name ``flat`` and the messages use (``from_frame``'s matrix is ``frame``)
+    names: dict[str, str] = field(default_factory=dict)
 
     @property
     def on_device(self) -> bool:
@@ -81,11 +88,11 @@ class _Prepared:
 
     def parameter_error(self) -> ValueError:
         """The error for the smallest flat index at which a bounded parameter is bad."""
-        name, mask, view = min(self.bad_parameters, key=lambda entry: int(np.argmax(entry[1])))
-        index = int(np.argmax(mask))
-        element = view[np.unravel_index(index, self.batch)] if self.batch else view
-        return v.explain_parameter(index, self.batch, name, element, v.PARAMETER_LIMIT[self.dtype], self.dtype,
-                                   _PARAMETER_HINT.get(name, "pass smaller values"))
+        bad = min(self.bad_parameters, key=lambda entry: int(np.argmax(entry.mask)))
+        index = int(np.argmax(bad.mask))
+        element = bad.view[np.unravel_index(index, bad.shape)] if bad.shape else bad.view
+        return v.explain_parameter(index, bad.shape, bad.name, element, v.PARAMETER_LIMIT[self.dtype], self.dtype,
+                                   _PARAMETER_HINT.get(bad.name, "pass smaller values"))
 
 
 def _prepare(geometry: dict[str, tuple[Any, tuple[int, ...]]], params: dict[str, Any] | None = None,
@@ -97,13 +104,14 @@ def _prepare(geometry: dict[str, tuple[Any, tuple[int, ...]]], params: dict[str,
     broadcast with the batch and are cast to the compute dtype.  The arguments
     named in ``bounded`` must be finite with magnitude at most
     ``PARAMETER_LIMIT[dtype]``; that costs one min and one max over each as the
-    caller gave it (before broadcasting), and ``_run`` acts on what it finds.
+    caller gave it (before broadcasting), and ``_execute`` acts on what it finds.
     """
     params = params or {}
     values = {**{k: val for k, (val, _) in geometry.items()}, **params}
     native = _native.detect(values)  # None for NumPy / Python input
     if native is not None and native.framework is not None:  # device arrays: validated and flattened there
-        return _Prepared(*_native.prepare(native, geometry, params, bounded), native=native)
+        dtype, batch, flat, bad = _native.prepare(native, geometry, params, bounded)
+        return _Prepared(dtype, batch, flat, [_BadParameter(*entry, batch, 0) for entry in bad], native)
     if native is not None:  # host DLPack (torch on the CPU...): zero-copy NumPy views; shaped() hands results back
         values = {k: native.adopt(k, val) if k in native.claimed else val for k, val in values.items()}
     arrays = {name: v.as_numeric_array(name, val) for name, val in values.items()}
@@ -121,56 +129,108 @@ def _prepare(geometry: dict[str, tuple[Any, tuple[int, ...]]], params: dict[str,
     for name in bounded:
         mask = v.parameter_mask(arrays[name], v.PARAMETER_LIMIT[dtype], len(trailing[name]))
         if mask is not None:
-            bad.append((name, np.broadcast_to(mask, batch).reshape(-1), np.broadcast_to(arrays[name], batch + trailing[name])))
+            bad.append(_BadParameter(name, np.broadcast_to(mask, batch).reshape(-1),
+                                     np.broadcast_to(arrays[name], batch + trailing[name]), batch, 0))
     return _Prepared(dtype, batch, flat, bad, native)
 
 
-def _run(backend: str, op: str, prepared: _Prepared, *args: Any, explain: Callable[[int], ValueError],
-         work: int | None = None, **kwargs: Any):
-    """Call ``op`` on the resolved backend; ``work`` is the output element count if not the batch size.
+def _prepare_op(op: ops.Op, values: dict[str, Any], names: dict[str, str] | None = None) -> _Prepared:
+    """:func:`_prepare` for ``op``'s batched array arguments, taken from ``values`` by the spec's names.
+
+    ``names`` renames arguments for the messages (``from_frame`` passes its
+    stacked axes as ``frame``); ``_Prepared.flat`` is keyed by the shown names.
+    A grid op's shared arguments (the times) are prepared by :func:`_prepare_shared`.
+    """
+    shown = {a.name: (names or {}).get(a.name, a.name) for a in op.arrays}
+    geometry = {shown[a.name]: (values[a.name], a.trailing) for a in op.batched if not a.parameter}
+    params = {shown[a.name]: values[a.name] for a in op.batched if a.parameter}
+    p = _prepare(geometry, params, tuple(shown[a.name] for a in op.batched if a.name in op.bounded))
+    p.names = shown
+    return p
+
+
+def _prepare_shared(p: _Prepared, op: ops.Op, values: dict[str, Any], native: Any) -> None:
+    """Add a grid op's shared 1-D arguments (the times) to ``p``: flat in the compute dtype, range-checked.
+
+    ``native`` is what :func:`quatpose._native.detect` found over all the op's arguments, these included."""
+    for arg in op.arrays:
+        if not arg.shared:
+            continue
+        value = values[arg.name]
+        if p.on_device:  # on the device too (bad ones NaN there); host copies of the bad ones for the message
+            _, _, flat, bad = _native.prepare(native, {arg.name: (value, ())}, {}, (arg.name,), dtype=p.dtype)
+            p.flat[arg.name] = flat[arg.name]
+            if bad:
+                _, mask, view = bad[0]
+                p.bad_parameters.append(_BadParameter(arg.name, mask, view, (len(mask),), 1))
+            continue
+        array = v.as_numeric_array(arg.name, value)
+        p.flat[arg.name] = np.ascontiguousarray(array, dtype=p.dtype)
+        mask = v.parameter_mask(array, v.PARAMETER_LIMIT[p.dtype]) if arg.name in op.bounded else None
+        if mask is not None:
+            p.bad_parameters.append(_BadParameter(arg.name, mask, array, array.shape, 1))
+
+
+def _explainer(op: ops.Op, p: _Prepared, options: dict[str, Any]) -> Callable[[int], ValueError]:
+    """How a :class:`BadInput` index of ``op`` becomes the ValueError naming the argument and the problem."""
+    batched = [p.names[a.name] for a in op.batched]
+    if op.explain == "quaternions":
+        named = [p.names[a.name] for a in op.batched if a.trailing == (4,)]
+        return lambda index: v.explain_quaternions(index, p.batch, [(n, p.host(n)) for n in named])
+    if op.explain == "finite":
+        return lambda index: v.explain_finite(index, p.batch, [(n, p.host(n)) for n in batched])
+    if op.explain == "matrix":
+        return lambda index: v.explain_matrix(index, p.batch, batched[0], p.host(batched[0]), options["tol"])
+    return v._inconsistent  # ops without element checks never raise BadInput
+
+
+def _execute(backend: str, op: ops.Op, p: _Prepared, options: dict[str, Any], check: bool) -> tuple[Any, ...]:
+    """Run ``op`` on the resolved backend over the prepared arrays; the flat outputs, as a tuple.
 
     Bounded parameters found bad by ``_prepare`` raise here (``check=True``, before
-    any kernel runs) or make those output rows NaN (``check=False``).  The NumPy
-    reference runs in chunks of :data:`REFERENCE_CHUNK` elements.
+    any kernel runs) or make those outputs NaN (``check=False``).  A backend with a
+    ``BATCH_LIMIT`` (the NumPy reference) runs in chunks of that many elements.
     """
-    if prepared.bad_parameters and kwargs.get("check", True):
-        raise prepared.parameter_error()
-    n = prepared.size if work is None else work
-    if prepared.on_device:  # the arrays' own backend and device; host memory can also go to another backend
-        module, device, on_host = prepared.native.resolve(backend, prepared.dtype, n)
+    if p.bad_parameters and check:
+        raise p.parameter_error()
+    args = tuple(p.flat[p.names[a.name]] if a.is_array else options[a.name] for a in op.args)
+    work = p.size * (args[-1].shape[0] if op.grid else 1)
+    if p.on_device:  # the arrays' own backend and device; host memory can also go to another backend
+        module, device, on_host = p.native.resolve(backend, p.dtype, work)
         if on_host:
-            args = tuple(prepared.native.to_host(a) if prepared.native.owns(a) else a for a in args)
+            args = tuple(p.native.to_host(a) if p.native.owns(a) else a for a in args)
     else:
-        module, device = _backends.resolve(backend, prepared.dtype, n)
-    function = getattr(module, op)
+        module, device = _backends.resolve(backend, p.dtype, work)
+    function = getattr(module, op.name)
+    kwargs = {"check": check} if op.checked else {}
+    limit = getattr(module, "BATCH_LIMIT", None)
     try:
-        if getattr(module, "NAME", None) == "numpy" and n > REFERENCE_CHUNK:
-            out = _in_chunks(function, device, op, args, kwargs, n)
+        if limit is not None and work > limit:
+            out = _in_chunks(function, device, op, args, kwargs, limit)
         else:
             out = function(device, *args, **kwargs)
     except BadInput as bad:
-        raise explain(bad.index) from None
-    if not prepared.on_device:  # (device arrays: those parameters were made NaN before the kernel)
-        for _, mask, _ in prepared.bad_parameters:  # check=False: those elements are NaN, as bad quaternions are
-            for part in out if isinstance(out, tuple) else (out,):
-                part[mask] = np.nan
-    return out
+        raise _explainer(op, p, options)(bad.index) from None
+    outs = out if isinstance(out, tuple) else (out,)
+    if not p.on_device:  # (device arrays: those parameters were made NaN before the kernel)
+        for bad in p.bad_parameters:  # check=False: those elements are NaN, as bad quaternions are
+            for part in outs:
+                part[(slice(None),) * bad.axis + (bad.mask,)] = np.nan
+    return outs
 
 
-def _in_chunks(function: Callable, device: Any, op: str, args: tuple, kwargs: dict, work: int):
+def _in_chunks(function: Callable, device: Any, op: ops.Op, args: tuple, kwargs: dict, limit: int):
     """``function(device, *args)`` over slices of the batch axis, written into one preallocated result.
 
-    Elementwise ops slice every array argument with the batch's length;
-    ``slerp_grid`` slices the pairs (q0, q1) and keeps all the times.  A
-    ``BadInput`` from a chunk is re-raised with its index in the whole batch, and
-    chunks run in order, so it is the smallest.
+    The batched arrays are sliced along the batch; a grid's shared times are
+    passed whole to every chunk of pairs.  A ``BadInput`` from a chunk is
+    re-raised with its index in the whole batch, and chunks run in order, so it
+    is the smallest.
     """
-    if op == "slerp_grid":
-        rows_total, sliced = len(args[0]), {0, 1}
-        rows = max(1, REFERENCE_CHUNK // max(1, len(args[2])))
-    else:
-        rows_total, rows = work, REFERENCE_CHUNK
-        sliced = {i for i, a in enumerate(args) if isinstance(a, np.ndarray) and a.ndim >= 1 and len(a) == work}
+    sliced = {i for i, a in enumerate(op.args) if a.is_array and not a.shared}
+    rows_total = len(args[min(sliced)])
+    per_row = len(args[-1]) if op.grid else 1
+    rows = max(1, limit // max(1, per_row))
     outs: tuple[np.ndarray, ...] | None = None
     single = True
     for lo in range(0, rows_total, rows):
@@ -185,15 +245,22 @@ def _in_chunks(function: Callable, device: Any, op: str, args: tuple, kwargs: di
             outs = tuple(np.empty((rows_total,) + p.shape[1:], p.dtype) for p in parts)
         for whole, p in zip(outs, parts):
             whole[lo:hi] = p
-    assert outs is not None  # rows_total > REFERENCE_CHUNK >= 1
+    if outs is None:
+        raise ValueError("internal error: chunked run over an empty batch")
     return outs[0] if single else outs
 
 
-def _quaternion_explainer(prepared: _Prepared, *names: str) -> Callable[[int], ValueError]:
-    return lambda index: v.explain_quaternions(index, prepared.batch, [(n, prepared.host(n)) for n in names])
+def _call(name: str, backend: str, check: bool = True, names: dict[str, str] | None = None, **values: Any):
+    """One op through the whole public path: prepare, resolve, run, shape (a tuple for several outputs)."""
+    op = ops.OPS[name]
+    p = _prepare_op(op, values, names)
+    options = {a.name: values[a.name] for a in op.args if not a.is_array}
+    return _finish(op, p, _execute(backend, op, p, options, check))
 
 
-_no_explainer = v._inconsistent  # ops without element checks never raise BadInput
+def _finish(op: ops.Op, p: _Prepared, outs: tuple[Any, ...]):
+    shaped = tuple(p.shaped(out, shape) for out, shape in zip(outs, op.outputs))
+    return shaped[0] if len(shaped) == 1 else shaped
 
 
 # --------------------------------------------------------------------------- algebra
@@ -202,53 +269,43 @@ _no_explainer = v._inconsistent  # ops without element checks never raise BadInp
 @_with_conventions
 def multiply(a: Any, b: Any, *, backend: str = "auto") -> np.ndarray:
     """Hamilton product ``a ⊗ b``, shape (..., 4).  No normalization: pure algebra."""
-    p = _prepare({"a": (a, (4,)), "b": (b, (4,))})
-    out = _run(backend, "multiply", p, p.flat["a"], p.flat["b"], explain=_no_explainer)
-    return p.shaped(out, (4,))
+    return _call("multiply", backend, a=a, b=b)
 
 
 @_with_conventions
 def conjugate(q: Any, *, backend: str = "auto") -> np.ndarray:
     """Conjugate ``(-x, -y, -z, w)``; for a unit quaternion, the inverse rotation."""
-    p = _prepare({"q": (q, (4,))})
-    return p.shaped(_run(backend, "conjugate", p, p.flat["q"], explain=_no_explainer), (4,))
+    return _call("conjugate", backend, q=q)
 
 
 @_with_conventions
 def inverse(q: Any, *, backend: str = "auto", check: bool = True) -> np.ndarray:
     """True inverse ``conj(q) / |q|²``, also for non-unit q.  Zero or non-finite q: ValueError."""
-    p = _prepare({"q": (q, (4,))})
-    out = _run(backend, "inverse", p, p.flat["q"], check=check, explain=_quaternion_explainer(p, "q"))
-    return p.shaped(out, (4,))
+    return _call("inverse", backend, check, q=q)
 
 
 @_with_conventions
 def norm(q: Any, *, backend: str = "auto") -> np.ndarray:
     """Euclidean norm ``|q|``, shape (...), computed without overflow for huge components."""
-    p = _prepare({"q": (q, (4,))})
-    return p.shaped(_run(backend, "norm", p, p.flat["q"], explain=_no_explainer))
+    return _call("norm", backend, q=q)
 
 
 @_with_conventions
 def normalize(q: Any, *, backend: str = "auto", check: bool = True) -> np.ndarray:
     """Unit quaternion ``q / |q|`` (sign kept).  Zero or non-finite q: ValueError."""
-    p = _prepare({"q": (q, (4,))})
-    out = _run(backend, "normalize", p, p.flat["q"], check=check, explain=_quaternion_explainer(p, "q"))
-    return p.shaped(out, (4,))
+    return _call("normalize", backend, check, q=q)
 
 
 @_with_conventions
 def left_matrix(q: Any, *, backend: str = "auto") -> np.ndarray:
     """The 4×4 matrix L(q), shape (..., 4, 4), with ``left_matrix(a) @ b == multiply(a, b)``."""
-    p = _prepare({"q": (q, (4,))})
-    return p.shaped(_run(backend, "left_matrix", p, p.flat["q"], explain=_no_explainer), (4, 4))
+    return _call("left_matrix", backend, q=q)
 
 
 @_with_conventions
 def right_matrix(q: Any, *, backend: str = "auto") -> np.ndarray:
     """The 4×4 matrix R(q), shape (..., 4, 4), with ``right_matrix(b) @ a == multiply(a, b)``."""
-    p = _prepare({"q": (q, (4,))})
-    return p.shaped(_run(backend, "right_matrix", p, p.flat["q"], explain=_no_explainer), (4, 4))
+    return _call("right_matrix", backend, q=q)
 
 
 def identity(shape: int | tuple[int, ...] = (), dtype: Any = np.float64) -> np.ndarray:
@@ -278,30 +335,25 @@ def random(shape: int | tuple[int, ...] = (), dtype: Any = np.float64, seed: Any
 @_with_conventions
 def rotate(q: Any, vectors: Any, *, backend: str = "auto", check: bool = True) -> np.ndarray:
     """Rotate 3-vectors ``(..., 3)`` by the (normalized) quaternions ``q``: ``q v q⁻¹``."""
-    p = _prepare({"q": (q, (4,)), "vectors": (vectors, (3,))})
-    out = _run(backend, "rotate", p, p.flat["q"], p.flat["vectors"], check=check, explain=_quaternion_explainer(p, "q"))
-    return p.shaped(out, (3,))
+    return _call("rotate", backend, check, q=q, vectors=vectors)
 
 
 @_with_conventions
 def to_matrix(q: Any, *, backend: str = "auto", check: bool = True) -> np.ndarray:
     """Rotation matrices (..., 3, 3) of the (normalized) quaternions; columns are the rotated axes."""
-    p = _prepare({"q": (q, (4,))})
-    out = _run(backend, "to_matrix", p, p.flat["q"], check=check, explain=_quaternion_explainer(p, "q"))
-    return p.shaped(out, (3, 3))
+    return _call("to_matrix", backend, check, q=q)
 
 
 @_with_conventions
 def to_matrix4(q: Any, translation: Any = None, *, backend: str = "auto", check: bool = True) -> np.ndarray:
     """Homogeneous transforms (..., 4, 4) ``[[R(q), t], [0, 0, 0, 1]]``; ``translation`` (..., 3) or None."""
-    geometry = {"q": (q, (4,))}
+    op = ops.OPS["to_matrix4"]
     if translation is not None:
-        geometry["translation"] = (translation, (3,))
-    p = _prepare(geometry)
-    t = p.flat["translation"] if translation is not None else (
-        p.native.full(0.0, (p.size, 3), p.dtype) if p.on_device else np.zeros((p.size, 3), p.dtype))
-    out = _run(backend, "to_matrix4", p, p.flat["q"], t, check=check, explain=_quaternion_explainer(p, "q"))
-    return p.shaped(out, (4, 4))
+        return _call("to_matrix4", backend, check, q=q, translation=translation)
+    p = _prepare({"q": (q, (4,))})
+    p.names = {"q": "q", "translation": "translation"}
+    p.flat["translation"] = p.native.full(0.0, (p.size, 3), p.dtype) if p.on_device else np.zeros((p.size, 3), p.dtype)
+    return _finish(op, p, _execute(backend, op, p, {}, check))
 
 
 @_with_conventions
@@ -348,18 +400,11 @@ def from_matrix(matrix: Any, *, orthonormalize: bool = False, backend: str = "au
 
 
 def _from_rotation_matrix(matrix: Any, name: str, orthonormalize: bool, backend: str, check: bool) -> np.ndarray:
-    p = _prepare({name: (matrix, (3, 3))})
-    flat = p.flat[name]
+    op = ops.OPS["from_matrix"]
+    p = _prepare_op(op, {"matrix": matrix}, {"matrix": name})
     if orthonormalize:
-        flat = v.nearest_rotation(flat, name, check)
-    tol = v.ORTHONORMAL_TOL[p.dtype]
-    source = p.host(name) if p.on_device else flat
-
-    def explain(index: int) -> ValueError:
-        return v.explain_matrix(index, p.batch, name, source, tol)
-
-    out = _run(backend, "from_matrix", p, flat, tol, check=check, explain=explain)
-    return p.shaped(out, (4,))
+        p.flat[name] = v.nearest_rotation(p.flat[name], name, check)
+    return _finish(op, p, _execute(backend, op, p, {"tol": v.ORTHONORMAL_TOL[p.dtype]}, check))
 
 
 @_with_conventions
@@ -404,13 +449,7 @@ def from_axis_angle(axis: Any, angle: Any, *, backend: str = "auto", check: bool
 
     The axis is normalized; a zero or non-finite axis or a non-finite angle raises ValueError.
     """
-    p = _prepare({"axis": (axis, (3,))}, {"angle": angle}, bounded=("angle",))
-
-    def explain(index: int) -> ValueError:
-        return v.explain_finite(index, p.batch, [("axis", p.host("axis")), ("angle", p.host("angle"))])
-
-    out = _run(backend, "from_axis_angle", p, p.flat["axis"], p.flat["angle"], check=check, explain=explain)
-    return p.shaped(out, (4,))
+    return _call("from_axis_angle", backend, check, axis=axis, angle=angle)
 
 
 @_with_conventions
@@ -419,9 +458,7 @@ def to_axis_angle(q: Any, *, backend: str = "auto", check: bool = True) -> tuple
 
     The identity (angle 0) has the fixed axis (1, 0, 0).
     """
-    p = _prepare({"q": (q, (4,))})
-    axis, angle = _run(backend, "to_axis_angle", p, p.flat["q"], check=check, explain=_quaternion_explainer(p, "q"))
-    return p.shaped(axis, (3,)), p.shaped(angle)
+    return _call("to_axis_angle", backend, check, q=q)
 
 
 @_with_conventions
@@ -432,14 +469,7 @@ def from_euler(seq: str, angles: Any, *, backend: str = "auto", check: bool = Tr
     applied in that order), uppercase ("XYZ") intrinsic (about the moving
     axes); all 12 sequences of each kind.  Not sign-canonicalized.
     """
-    seq = v.euler_sequence(seq)
-    p = _prepare({"angles": (angles, (3,))}, bounded=("angles",))
-
-    def explain(index: int) -> ValueError:
-        return v.explain_finite(index, p.batch, [("angles", p.host("angles"))])
-
-    out = _run(backend, "from_euler", p, seq, p.flat["angles"], check=check, explain=explain)
-    return p.shaped(out, (4,))
+    return _call("from_euler", backend, check, seq=v.euler_sequence(seq), angles=angles)
 
 
 @_with_conventions
@@ -451,10 +481,7 @@ def to_euler(q: Any, seq: str, *, backend: str = "auto", check: bool = True) -> 
     reproduces ``q`` to rounding even within 1e-7 of the lock; at exact lock the
     third angle is 0, as in SciPy.  No warnings.
     """
-    seq = v.euler_sequence(seq)
-    p = _prepare({"q": (q, (4,))})
-    out = _run(backend, "to_euler", p, p.flat["q"], seq, check=check, explain=_quaternion_explainer(p, "q"))
-    return p.shaped(out, (3,))
+    return _call("to_euler", backend, check, q=q, seq=v.euler_sequence(seq))
 
 
 # --------------------------------------------------------------------------- interpolation
@@ -463,10 +490,7 @@ def to_euler(q: Any, seq: str, *, backend: str = "auto", check: bool = True) -> 
 @_with_conventions
 def nlerp(q0: Any, q1: Any, t: Any, *, backend: str = "auto", check: bool = True) -> np.ndarray:
     """Normalized linear interpolation along the shorter arc: ``normalize((1-t) q0 + t q1)``."""
-    p = _prepare({"q0": (q0, (4,)), "q1": (q1, (4,))}, {"t": t}, bounded=("t",))
-    out = _run(backend, "nlerp", p, p.flat["q0"], p.flat["q1"], p.flat["t"], check=check,
-               explain=_quaternion_explainer(p, "q0", "q1"))
-    return p.shaped(out, (4,))
+    return _call("nlerp", backend, check, q0=q0, q1=q1, t=t)
 
 
 def _quaternion_batch(*values: Any) -> tuple[int, ...] | None:
@@ -499,30 +523,19 @@ def slerp(q0: Any, q1: Any, t: Any, *, backend: str = "auto", check: bool = True
     batch = _quaternion_batch(q0, q1)
     grid = batch is not None and t_array.ndim == 1 and t_array.shape[0] != 1 and (batch == () or batch[-1] == 1)
     if not grid:
-        p = _prepare({"q0": (q0, (4,)), "q1": (q1, (4,))}, {"t": t}, bounded=("t",))
-        out = _run(backend, "slerp", p, p.flat["q0"], p.flat["q1"], p.flat["t"], check=check,
-                   explain=_quaternion_explainer(p, "q0", "q1"))
-        return p.shaped(out, (4,))
+        return _call("slerp", backend, check, q0=q0, q1=q1, t=t)
     # Grid: the q batch ends in 1 (or is empty) and t is 1-D; drop that axis and run N pairs × M times.
-    pq = _prepare({"q0": (q0, (4,)), "q1": (q1, (4,))})
-    grid_p = _Prepared(pq.dtype, pq.batch[:-1], {n: pq.flat[n] for n in ("q0", "q1")}, native=pq.native)  # (N, 4)
-    if pq.on_device:  # the times on the device too (bad ones NaN there); host copies of bad ones for the message
-        _, _, flat_t, bad = _native.prepare(native, {"t": (t, ())}, {}, ("t",), dtype=pq.dtype)
-        times, bad_t, t_values = flat_t["t"], bad[0][1] if bad else None, bad[0][2] if bad else None
-    else:
-        times, t_values = np.ascontiguousarray(t_array, dtype=pq.dtype), t_array
-        bad_t = v.parameter_mask(t_array, v.PARAMETER_LIMIT[pq.dtype])
-    if bad_t is not None and check:
-        index = int(np.argmax(bad_t))
-        raise v.explain_parameter(index, t_array.shape, "t", t_values[index], v.PARAMETER_LIMIT[pq.dtype], pq.dtype,
-                                  _PARAMETER_HINT["t"])
-    if times.shape[0] == 0 or grid_p.size == 0:  # no output element: nothing to compute or check, on any backend
-        return grid_p.shaped(np.empty((grid_p.size, times.shape[0], 4), pq.dtype), (times.shape[0], 4))
-    out = _run(backend, "slerp_grid", grid_p, grid_p.flat["q0"], grid_p.flat["q1"], times, check=check,
-               explain=_quaternion_explainer(grid_p, "q0", "q1"), work=grid_p.size * times.shape[0])
-    if bad_t is not None and not pq.on_device:  # check=False: those times give NaN for every pair
-        out[:, bad_t] = np.nan
-    return grid_p.shaped(out, (times.shape[0], 4))
+    op = ops.OPS["slerp_grid"]
+    p = _prepare_op(op, {"q0": q0, "q1": q1})
+    p.batch = p.batch[:-1]  # (N, 4) rows: the pairs
+    _prepare_shared(p, op, {"t": t if p.on_device else t_array}, native)
+    m = p.flat["t"].shape[0]
+    if p.bad_parameters and check:
+        raise p.parameter_error()
+    if m == 0 or p.size == 0:  # no output element: nothing to compute or check, on any backend
+        return p.shaped(np.empty((p.size, m, 4), p.dtype), (m, 4))
+    (out,) = _execute(backend, op, p, {}, check)
+    return p.shaped(out, (m, 4))
 
 
 def backends() -> dict[str, str]:

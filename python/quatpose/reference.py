@@ -47,6 +47,10 @@ __all__ = [
 
 NAME = "numpy"
 
+BATCH_LIMIT = 1 << 16
+"""The reference computes in float64 with many temporaries per element, so the public layer feeds it
+at most this many output elements per call (bounded memory: docs/errors.md)."""
+
 _PI = np.pi
 _TWO_PI = 2.0 * np.pi  # exact double 2 * fl(pi)
 _HALF_PI = 0.5 * np.pi

@@ -36,32 +36,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-OPS: tuple[str, ...] = (
-    # algebra
-    "multiply",  # (dev, a (N,4), b (N,4)) -> (N,4)
-    "conjugate",  # (dev, q) -> (N,4)
-    "inverse",  # (dev, q, check) -> (N,4); q / |q|^2, zero norm or non-finite is bad
-    "norm",  # (dev, q) -> (N,)
-    "normalize",  # (dev, q, check) -> (N,4)
-    "left_matrix",  # (dev, q) -> (N,4,4): left_matrix(a) @ b == multiply(a, b)
-    "right_matrix",  # (dev, q) -> (N,4,4): right_matrix(b) @ a == multiply(a, b)
-    # rotation (q is normalized first; zero norm or non-finite is bad)
-    "rotate",  # (dev, q (N,4), v (N,3), check) -> (N,3)
-    "to_matrix",  # (dev, q, check) -> (N,3,3)
-    "to_matrix4",  # (dev, q, translation (N,3), check) -> (N,4,4)
-    "from_matrix",  # (dev, m (N,3,3), tol, check) -> (N,4) unit, w >= 0;
-    #                 bad: non-finite, max|m^T m - I| > tol, det(m) <= 0
-    "from_axis_angle",  # (dev, axis (N,3), angle (N,), check) -> (N,4);
-    #                     bad: zero-norm or non-finite axis, non-finite angle
-    "to_axis_angle",  # (dev, q, check) -> (axis (N,3), angle (N,)), angle in [0, pi]
-    "from_euler",  # (dev, seq: str, angles (N,3), check) -> (N,4); bad: non-finite angle
-    "to_euler",  # (dev, q, seq: str, check) -> (N,3)
-    # interpolation (inputs normalized first; zero norm or non-finite is bad)
-    "nlerp",  # (dev, q0 (N,4), q1 (N,4), t (N,), check) -> (N,4)
-    "slerp",  # (dev, q0 (N,4), q1 (N,4), t (N,), check) -> (N,4)
-    "slerp_grid",  # (dev, q0 (N,4), q1 (N,4), t (M,), check) -> (N,M,4), one launch
-)
-"""Names of the ops, in the order the docs list them."""
+from .. import ops as _spec
+
+OPS: tuple[str, ...] = tuple(_spec.OPS)
+"""Names of the ops, in the order the docs list them; each op's arguments, outputs and checks are
+described once in :mod:`quatpose.ops`."""
 
 BACKEND_ATTRIBUTES: tuple[str, ...] = ("NAME", "open_device", "describe", "supports_dtype")
 

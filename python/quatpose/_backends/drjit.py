@@ -42,7 +42,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._host import cpu_name
-from ._table import BackendUnavailable, BadInput, float32_and_float64
+from ..ops import Op, function_table
+from ._table import OPS, BackendUnavailable, BadInput, float32_and_float64
 
 try:
     import drjit as dr
@@ -304,73 +305,44 @@ def _elementwise(device, dtype, n, widest, body, check, empty_shapes):
     return [_concat(parts) for parts in zip(*results)]
 
 
-def _simple(device, kernel, inputs, out_shape, check=None):
-    """One output of shape (n, *out_shape): ``kernel(*inputs)`` on the rows of each input
-    (one value per row for (n,) inputs such as t), giving the components, or with ``check``
-    (True/False, None: the op has no bad elements) the components and the bad mask."""
-    x = inputs[0]
-    widest = max([math.prod(a.shape[1:]) for a in inputs] + [math.prod(out_shape)])
+#: Kernel bodies (in quatpose.kernels.drjit_kernels) whose name is not the op's.
+_BODY_NAMES = {"multiply": "multiply_rounded", "normalize": "normalize_robust"}
 
-    def body(L, lo, hi):
-        out = kernel(*(L.load(a[lo:hi], math.prod(a.shape[1:])) if len(a.shape) > 1 else L.array(a[lo:hi])
-                       for a in inputs))
-        if check is None:
-            L.output(out, (hi - lo, *out_shape))
-        else:
+
+def _run(device, op: Op, args: tuple, check: bool | None):
+    """The generic launch of the function table: one fused kernel over the rows of the inputs.
+
+    The body ``kernels.<op>(*components, **options)`` gets the components of each
+    input row (one value per row for (n,) inputs such as t) and returns the
+    output components (a tuple per output for several outputs), or with a
+    ``check`` (True/False; None: the op has no bad elements) those and the bad mask.
+    """
+    body = getattr(_kernels(), _BODY_NAMES.get(op.name, op.name))
+    arrays = [a for a, arg in zip(args, op.args) if arg.is_array]
+    options = {arg.name: a for a, arg in zip(args, op.args) if not arg.is_array}
+    shapes = [tuple(shape) for shape in op.outputs]
+
+    def launch(L, lo, hi):
+        out = body(*(L.load(a[lo:hi], math.prod(a.shape[1:])) if len(a.shape) > 1 else L.array(a[lo:hi])
+                     for a in arrays), **options)
+        if check is not None:
             out, bad = out
             L.report(bad)
-            L.output_checked(out, bad, (hi - lo, *out_shape))
+        parts = out if len(shapes) > 1 else (out,)
+        for comps, shape in zip(parts, shapes):
+            comps = comps if isinstance(comps, tuple) else (comps,)
+            if check is None:
+                L.output(comps, (hi - lo, *shape))
+            else:
+                L.output_checked(comps, bad, (hi - lo, *shape))
 
-    return _elementwise(device, x.dtype, len(x), widest, body, bool(check), [(0, *out_shape)])[0]
-
-
-# --------------------------------------------------------------------------------------
-# algebra
-
-
-def multiply(device, a, b):
-    return _simple(device, _kernels().multiply_rounded, [a, b], (4,))
-
-
-def conjugate(device, q):
-    return _simple(device, _kernels().conjugate, [q], (4,))
+    x = arrays[0]
+    outs = _elementwise(device, x.dtype, len(x), op.widest, launch, bool(check), [(0, *shape) for shape in shapes])
+    return outs[0] if len(outs) == 1 else tuple(outs)
 
 
-def inverse(device, q, check=False):
-    return _simple(device, _kernels().inverse, [q], (4,), bool(check))
-
-
-def norm(device, q):
-    K = _kernels()
-    return _simple(device, lambda c: (K.norm(c),), [q], ())
-
-
-def normalize(device, q, check=False):
-    return _simple(device, _kernels().normalize_robust, [q], (4,), bool(check))
-
-
-def left_matrix(device, q):
-    return _simple(device, _kernels().left_matrix, [q], (4, 4))
-
-
-def right_matrix(device, q):
-    return _simple(device, _kernels().right_matrix, [q], (4, 4))
-
-
-# --------------------------------------------------------------------------------------
-# rotation
-
-
-def rotate(device, q, v, check=False):
-    return _simple(device, _kernels().rotate, [q, v], (3,), bool(check))
-
-
-def to_matrix(device, q, check=False):
-    return _simple(device, _kernels().to_matrix, [q], (3, 3), bool(check))
-
-
-def to_matrix4(device, q, translation, check=False):
-    return _simple(device, _kernels().to_matrix4, [q, translation], (4, 4), bool(check))
+# from_matrix (its bad mask and its NaN mask differ) and the slerp grid (its own lanes) are written out.
+globals().update(function_table(_run, [name for name in OPS if name not in ("from_matrix", "slerp_grid")]))
 
 
 def from_matrix(device, m, tol, check=False):
@@ -382,45 +354,6 @@ def from_matrix(device, m, tol, check=False):
         L.output_checked(out, nonfinite, (hi - lo, 4))
 
     return _elementwise(device, m.dtype, len(m), 9, body, check, [(0, 4)])[0]
-
-
-def from_axis_angle(device, axis, angle, check=False):
-    return _simple(device, _kernels().from_axis_angle, [axis, angle], (4,), bool(check))
-
-
-def to_axis_angle(device, q, check=False):
-    K = _kernels()
-
-    def body(L, lo, hi):
-        axis, angle, bad = K.to_axis_angle(L.load(q[lo:hi], 4))
-        L.report(bad)
-        L.output_checked(axis, bad, (hi - lo, 3))
-        L.output_checked((angle,), bad, (hi - lo,))
-
-    axis, angle = _elementwise(device, q.dtype, len(q), 4, body, check, [(0, 3), (0,)])
-    return axis, angle
-
-
-def from_euler(device, seq, angles, check=False):
-    K = _kernels()
-    return _simple(device, lambda a: K.from_euler(seq, a), [angles], (4,), bool(check))
-
-
-def to_euler(device, q, seq, check=False):
-    K = _kernels()
-    return _simple(device, lambda c: K.to_euler(c, seq), [q], (3,), bool(check))
-
-
-# --------------------------------------------------------------------------------------
-# interpolation
-
-
-def nlerp(device, q0, q1, t, check=False):
-    return _simple(device, _kernels().nlerp, [q0, q1, t], (4,), bool(check))
-
-
-def slerp(device, q0, q1, t, check=False):
-    return _simple(device, _kernels().slerp, [q0, q1, t], (4,), bool(check))
 
 
 def slerp_grid(device, q0, q1, t, check=False):

@@ -47,7 +47,8 @@ import pyopencl as cl
 import pyopencl.array as cla
 
 from . import _pool
-from ._table import OPS, BackendUnavailable, BadInput, euler_axes
+from ..ops import Op, function_table, kernel_scalars
+from ._table import OPS, BackendUnavailable, BadInput
 
 __all__ = ["NAME", "open_device", "describe", "supports_dtype", "BuildError", "OpenCLDevice", *OPS]
 
@@ -494,62 +495,23 @@ def _empty(like, shape: tuple[int, ...]):
     return cla.empty(like.queue, shape, like.dtype)
 
 
-def _simple(device, name, inputs, out_shape, check=None, extra=(), blocks=1):
-    """Kernel (n, *extra, *inputs, out[, bad, check]) with one output of shape (n, *out_shape)."""
-    x = inputs[0]
-    out = _empty(x, (len(x), *out_shape))
+def _run(device, op: Op, args: tuple, check: bool | None):
+    """The generic launch of the function table: kernel ``qp_<op>(n, *scalars, *inputs, *outputs[, bad, check])``."""
+    arrays = [a for a, arg in zip(args, op.args) if arg.is_array]
+    options = {arg.name: a for a, arg in zip(args, op.args) if not arg.is_array}
+    x = arrays[0]
+    outs = [_empty(x, (len(x), *shape)) for shape in op.outputs]
     if len(x):
-        _launch(device, name, x.dtype, [_n(x), *extra, *(_In(a) for a in inputs), _Out(out)], work=len(x),
-                check=check, blocks=blocks)
-    return out
+        scalars = [np.int32(v) for v in kernel_scalars(op, options)]
+        # pairwise slerp is the one kernel that runs several vector blocks per work-item (host-set -D option)
+        blocks = _blocks(device.vector_width(x.dtype)).slerp if op.name == "slerp" else 1
+        _launch(device, "qp_" + op.name, x.dtype, [_n(x), *scalars, *(_In(a) for a in arrays), *(_Out(o) for o in outs)],
+                work=len(x), check=check, blocks=blocks)
+    return outs[0] if len(outs) == 1 else tuple(outs)
 
 
-# --------------------------------------------------------------------------------------
-# algebra
-
-
-def multiply(device, a, b):
-    return _simple(device, "qp_multiply", [a, b], (4,))
-
-
-def conjugate(device, q):
-    return _simple(device, "qp_conjugate", [q], (4,))
-
-
-def inverse(device, q, check=False):
-    return _simple(device, "qp_inverse", [q], (4,), check=bool(check))
-
-
-def norm(device, q):
-    return _simple(device, "qp_norm", [q], ())
-
-
-def normalize(device, q, check=False):
-    return _simple(device, "qp_normalize", [q], (4,), check=bool(check))
-
-
-def left_matrix(device, q):
-    return _simple(device, "qp_left_matrix", [q], (4, 4))
-
-
-def right_matrix(device, q):
-    return _simple(device, "qp_right_matrix", [q], (4, 4))
-
-
-# --------------------------------------------------------------------------------------
-# rotation
-
-
-def rotate(device, q, v, check=False):
-    return _simple(device, "qp_rotate", [q, v], (3,), check=bool(check))
-
-
-def to_matrix(device, q, check=False):
-    return _simple(device, "qp_to_matrix", [q], (3, 3), check=bool(check))
-
-
-def to_matrix4(device, q, translation, check=False):
-    return _simple(device, "qp_to_matrix4", [q, translation], (4, 4), check=bool(check))
+# from_matrix (its tolerance follows the matrix) and the slerp grid (its own launch shape) are written out.
+globals().update(function_table(_run, [name for name in OPS if name not in ("from_matrix", "slerp_grid")]))
 
 
 def from_matrix(device, m, tol, check=False):
@@ -558,44 +520,6 @@ def from_matrix(device, m, tol, check=False):
         args = [_n(m), _In(m), m.dtype.type(tol), _Out(out)]
         _launch(device, "qp_from_matrix", m.dtype, args, work=len(m), check=bool(check))
     return out
-
-
-def from_axis_angle(device, axis, angle, check=False):
-    return _simple(device, "qp_from_axis_angle", [axis, angle], (4,), check=bool(check))
-
-
-def to_axis_angle(device, q, check=False):
-    axis = _empty(q, (len(q), 3))
-    angle = _empty(q, (len(q),))
-    if len(q):
-        args = [_n(q), _In(q), _Out(axis), _Out(angle)]
-        _launch(device, "qp_to_axis_angle", q.dtype, args, work=len(q), check=bool(check))
-    return axis, angle
-
-
-def from_euler(device, seq, angles, check=False):
-    a = euler_axes(seq)  # the axes as written, lowercase = extrinsic
-    extra = [np.int32(v) for v in (*a.axes, a.extrinsic)]
-    return _simple(device, "qp_from_euler", [angles], (4,), check=bool(check), extra=extra)
-
-
-def to_euler(device, q, seq, check=False):
-    a = euler_axes(seq)  # the Bernardes-Viollet form (i, j, k, parity, symmetric), as Warp takes it
-    extra = [np.int32(v) for v in (a.i, a.j, a.k, a.parity, a.symmetric, a.extrinsic)]
-    return _simple(device, "qp_to_euler", [q], (3,), check=bool(check), extra=extra)
-
-
-# --------------------------------------------------------------------------------------
-# interpolation
-
-
-def nlerp(device, q0, q1, t, check=False):
-    return _simple(device, "qp_nlerp", [q0, q1, t], (4,), check=bool(check))
-
-
-def slerp(device, q0, q1, t, check=False):
-    return _simple(device, "qp_slerp", [q0, q1, t], (4,), check=bool(check),
-                   blocks=_blocks(device.vector_width(q0.dtype)).slerp)
 
 
 def slerp_grid(device, q0, q1, t, check=False):

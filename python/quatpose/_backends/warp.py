@@ -1,8 +1,9 @@
 """The NVIDIA Warp backend (``backend="warp"``, ``"warp:cpu"``, ``"warp:cuda"``, ``"warp:cuda:0"``).
 
-Host side of the kernels in :mod:`quatpose.kernels.warp_kernels`: one wrapper
-per op of :data:`quatpose._backends._table.OPS`, each a line or a few around
-:func:`_launch` (most through :func:`_simple`), which
+Host side of the kernels in :mod:`quatpose.kernels.warp_kernels`: the function
+table is built from the op spec (:mod:`quatpose.ops`), every entry one call of
+the generic :func:`_run`, which allocates the outputs the spec names and calls
+:func:`_launch`, which
 
 * on the CPU aliases the caller's NumPy arrays (inputs) and new NumPy arrays
   (outputs; large ones on memory recycled by :mod:`._pool`) as flat Warp
@@ -43,7 +44,8 @@ import numpy as np
 
 from . import _pool
 from ._host import cpu_name
-from ._table import BackendUnavailable, BadInput, euler_axes, float32_and_float64
+from ..ops import Op, function_table, kernel_scalars
+from ._table import BackendUnavailable, BadInput, float32_and_float64
 
 try:  # the registry turns an ImportError into "cannot import it"; keep ours more specific
     import warp as wp
@@ -335,103 +337,17 @@ def _empty(n: int, shape: tuple[int, ...], like):
     return wp.empty((n, *shape), dtype=like.dtype, device=like.device)
 
 
-def _simple(device, op: str, inputs, shape: tuple[int, ...], check=None, params=()):
-    """Kernel ``op`` over the batch of ``inputs`` with one output of shape (n, *shape), returned."""
-    x = inputs[0]
-    out = _empty(len(x), shape, x)
-    _launch(device, op, len(x), inputs, [out], params, check)
-    return out
+def _run(device, op: Op, args: tuple, check: bool | None):
+    """The generic launch of the function table: kernel ``op.name`` over the batch, outputs as ``op`` says."""
+    arrays = [a for a, arg in zip(args, op.args) if arg.is_array and not arg.shared]
+    shared = [a for a, arg in zip(args, op.args) if arg.shared]
+    options = {arg.name: a for a, arg in zip(args, op.args) if not arg.is_array}
+    x, n = arrays[0], len(arrays[0])
+    m = len(shared[0]) if shared else None  # a grid's times
+    outs = [_empty(n, shape if m is None else (m, *shape), x) for shape in op.outputs]
+    if m != 0:
+        _launch(device, op.name, n, arrays, outs, kernel_scalars(op, options), check, shared=shared, grid_m=m)
+    return outs[0] if len(outs) == 1 else tuple(outs)
 
 
-# ----------------------------------------------------------------------------------
-# algebra
-
-
-def multiply(device, a, b):
-    return _simple(device, "multiply", [a, b], (4,))
-
-
-def conjugate(device, q):
-    return _simple(device, "conjugate", [q], (4,))
-
-
-def inverse(device, q, check=False):
-    return _simple(device, "inverse", [q], (4,), check)
-
-
-def norm(device, q):
-    return _simple(device, "norm", [q], ())
-
-
-def normalize(device, q, check=False):
-    return _simple(device, "normalize", [q], (4,), check)
-
-
-def left_matrix(device, q):
-    return _simple(device, "left_matrix", [q], (4, 4))
-
-
-def right_matrix(device, q):
-    return _simple(device, "right_matrix", [q], (4, 4))
-
-
-# ----------------------------------------------------------------------------------
-# rotation
-
-
-def rotate(device, q, v, check=False):
-    return _simple(device, "rotate", [q, v], (3,), check)
-
-
-def to_matrix(device, q, check=False):
-    return _simple(device, "to_matrix", [q], (3, 3), check)
-
-
-def to_matrix4(device, q, translation, check=False):
-    return _simple(device, "to_matrix4", [q, translation], (4, 4), check)
-
-
-def from_matrix(device, m, tol, check=False):
-    return _simple(device, "from_matrix", [m], (4,), check, params=[float(tol)])
-
-
-def from_axis_angle(device, axis, angle, check=False):
-    return _simple(device, "from_axis_angle", [axis, angle], (4,), check)
-
-
-def to_axis_angle(device, q, check=False):
-    axis = _empty(len(q), (3,), q)
-    angle = _empty(len(q), (), q)
-    _launch(device, "to_axis_angle", len(q), [q], [axis, angle], check=check)
-    return axis, angle
-
-
-def from_euler(device, seq, angles, check=False):
-    a = euler_axes(seq)
-    return _simple(device, "from_euler", [angles], (4,), check, params=[*a.axes, int(a.extrinsic)])
-
-
-def to_euler(device, q, seq, check=False):
-    a = euler_axes(seq)
-    return _simple(device, "to_euler", [q], (3,), check,
-                   params=[a.i, a.j, a.k, a.parity, int(a.symmetric), int(a.extrinsic)])
-
-
-# ----------------------------------------------------------------------------------
-# interpolation
-
-
-def nlerp(device, q0, q1, t, check=False):
-    return _simple(device, "nlerp", [q0, q1, t], (4,), check)
-
-
-def slerp(device, q0, q1, t, check=False):
-    return _simple(device, "slerp", [q0, q1, t], (4,), check)
-
-
-def slerp_grid(device, q0, q1, t, check=False):
-    m = len(t)
-    out = _empty(len(q0), (m, 4), q0)
-    if m:
-        _launch(device, "slerp_grid", len(q0), [q0, q1], [out], check=check, shared=[t], grid_m=m)
-    return out
+globals().update(function_table(_run))
