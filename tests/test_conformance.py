@@ -122,3 +122,11 @@ def test_every_backend_implements_the_whole_table(any_backend):
     module = importlib.import_module(MODULES[any_backend])
     missing = [name for name in _table.OPS + _table.BACKEND_ATTRIBUTES if not hasattr(module, name)]
     assert not missing, f"{any_backend} lacks {missing}"
+
+
+def test_every_op_has_a_conformance_case():
+    """The spec's ops are exactly those the suite measures (the grid by test_slerp_grid)."""
+    from quatpose import ops
+
+    measured = {case.op for case in CASES.values()} | {"slerp_grid"}
+    assert measured == set(ops.OPS), f"no conformance case for {sorted(set(ops.OPS) - measured)}"

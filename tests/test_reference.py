@@ -10,7 +10,6 @@ random inputs and on the edge corpus, max abs error <= 1e-14), and an 80-bit
 from __future__ import annotations
 
 import inspect
-import re
 import warnings
 
 import numpy as np
@@ -21,6 +20,7 @@ from hypothesis.extra import numpy as hnp
 from scipy.spatial.transform import Rotation  # a test dependency: missing means a broken install, not a skip
 
 from quatpose import _edge_cases as E
+from quatpose import ops
 from quatpose import reference as ref
 from quatpose._backends import _table
 from quatpose._backends._table import BackendUnavailable, BadInput, euler_axes
@@ -170,22 +170,8 @@ def test_module_protocol():
 
 
 def _table_signatures():
-    """op -> list of argument names, parsed from the comments of ``_table.OPS``."""
-    src = inspect.getsource(_table)
-    out = {}
-    for name, args in re.findall(r'"(\w+)",\s*# \((.*?)\) ->', src):
-        depth, cur, parts = 0, "", []
-        for ch in args:
-            depth += ch == "("
-            depth -= ch == ")"
-            if ch == "," and depth == 0:
-                parts.append(cur.strip())
-                cur = ""
-            else:
-                cur += ch
-        parts.append(cur.strip())
-        out[name] = [p.split()[0].rstrip(":") for p in parts]
-    return out
+    """op -> list of argument names of its function-table entry, from the op spec."""
+    return {name: [a.name for a in op.args] + (["check"] if op.checked else []) for name, op in ops.OPS.items()}
 
 
 def test_every_op_has_the_table_signature():
@@ -194,7 +180,7 @@ def test_every_op_has_the_table_signature():
     for op in _table.OPS:
         params = list(inspect.signature(getattr(ref, op)).parameters)
         assert params[0] == "device", op
-        assert len(params) == len(table[op]), (op, params, table[op])
+        assert len(params) == len(table[op]) + 1, (op, params, table[op])
         assert ("check" in params) == ("check" in table[op]), op
         if "check" in params:
             assert params[-1] == "check"

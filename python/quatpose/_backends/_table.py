@@ -1,4 +1,4 @@
-"""The function table every backend module implements.
+"""The function table every backend module implements (one entry per op of :mod:`quatpose.ops`).
 
 The public layer (``quatpose._api``) validates, broadcasts, flattens and casts the
 arguments, then calls one of these functions on a backend module.  A backend
