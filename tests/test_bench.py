@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import struct
 import subprocess
 import sys
@@ -165,6 +166,42 @@ def test_byte_counts_follow_stream():
     assert bench.byte_counts("multiply", 10, 1, 8) == (10, 960, 320)
     elements, total, written = bench.byte_counts("slerp_grid", 5, 8, 4)
     assert (elements, written, total) == (40, 640, 640 + (5 * 8 + 8) * 4)
+
+
+def test_results_go_to_the_current_folder_or_out_never_the_checkout(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    parse = cli.build_parser().parse_args
+    assert bench.make_config(parse(["bench", "--tiny"])).out == tmp_path
+    assert bench.make_config(parse(["bench", "--tiny", "--out", "sub"])).out == Path("sub")
+    # the checkout's own script is the one told to write into bench/results
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--help"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert str(ROOT / "bench" / "results") in " ".join(proc.stdout.split())
+
+
+@pytest.mark.parametrize("entry", ["quatpose", "script"])
+def test_existing_results_are_kept_without_force(tmp_path, monkeypatch, capsys, entry):
+    """Refused before anything is measured, with one line naming the file; nothing else is written."""
+    (tmp_path / "ci.md").write_text("precious")
+    monkeypatch.setattr(bench, "measure", lambda *a, **k: pytest.fail("measured before refusing"))
+    argv = ["--tiny", "--backends", "numpy", "--no-peers", "--out", str(tmp_path), "--name", "ci", "--quiet"]
+    rc = cli.main(["bench", *argv]) if entry == "quatpose" else bench.main(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1, err
+    prog = "quatpose" if entry == "quatpose" else "run_bench.py"
+    assert err[0] == f"{prog}: error: output exists: {tmp_path / 'ci.md'} (use --force to overwrite)"
+    assert os.listdir(tmp_path) == ["ci.md"] and (tmp_path / "ci.md").read_text() == "precious"
+
+
+def test_force_replaces_the_results(tmp_path, capsys):
+    for name in ("ci.json", "ci.md"):
+        (tmp_path / name).write_text("old")
+    rc = cli.main(["bench", "--tiny", "--backends", "numpy", "--no-peers", "--ops", "slerp", "--dtypes", "float32",
+                   "--no-plot", "--out", str(tmp_path), "--name", "ci", "--quiet", "--force"])
+    assert rc == 0, capsys.readouterr().err
+    assert sorted(os.listdir(tmp_path)) == ["ci.json", "ci.md"]  # no temporary file left behind
+    assert json.loads((tmp_path / "ci.json").read_text())["name"] == "ci"
+    assert (tmp_path / "ci.md").read_text().startswith("# quatpose benchmark: ci")
 
 
 def test_cli_forwards_to_the_harness():

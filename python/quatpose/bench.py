@@ -49,7 +49,9 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from quatpose import _backends as registry
+from quatpose import io as qio
 from quatpose._backends._host import cpu_name
+from quatpose.io import InputError
 
 SCHEMA = "quatpose-bench/1"
 
@@ -177,8 +179,13 @@ def _names(allowed: Sequence[str], aliases: dict[str, str] | None = None):
     return parse
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """The harness's options (shared by ``quatpose bench`` and bench/run_bench.py)."""
+def add_arguments(parser: argparse.ArgumentParser, default_out: Path | None = None) -> argparse.ArgumentParser:
+    """The harness's options (shared by ``quatpose bench`` and bench/run_bench.py).
+
+    ``default_out`` is the results folder without ``--out``: None for the current
+    folder (``quatpose bench``); bench/run_bench.py passes the checkout's
+    bench/results, the one place that writes into the checkout by default.
+    """
     parser.add_argument("--sizes", type=_sizes, default=None, metavar="LIST",
                         help="comma-separated element counts, e.g. 1e3,1e6,8M (default "
                              f"{','.join(f'{s:.0e}'.replace('e+0', 'e') for s in DEFAULT_SIZES)}; per-call overhead is measured "
@@ -207,23 +214,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--max-call-s", type=float, default=1.0, metavar="S",
                         help="skip a measurement whose single call is predicted (from the previous size) to take "
                              "longer than S seconds (default 1.0; the NumPy reference and SciPy at large sizes)")
-    parser.add_argument("--out", default=None, metavar="DIR", help="results folder (default bench/results/)")
+    parser.add_argument("--out", default=default_out, metavar="DIR",
+                        help=f"results folder, created if missing (default {default_out or 'the current folder'})")
     parser.add_argument("--name", default=None, metavar="NAME",
                         help="file name stem (default: cpu-<CPU>-<cores>c, or gpu-<GPU>)")
+    parser.add_argument("--force", action="store_true", help="overwrite result files that exist")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     return parser
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(default_out: Path | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="run_bench.py", description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter,
                                      epilog="Method and how to read the results: bench/README.md")
-    return add_arguments(parser)
+    return add_arguments(parser, default_out)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    return run(args)
+def main(argv: Sequence[str] | None = None, default_out: Path | None = None) -> int:
+    """The harness as a script: exit status 0, or 2 with one line on stderr for bad options or outputs."""
+    parser = build_parser(default_out)
+    args = parser.parse_args(argv)
+    try:
+        return run(args)
+    except ValueError as exc:  # InputError (an output that exists, ...) or a bad option value
+        sys.stderr.write(f"{parser.prog}: error: {exc}\n")
+        return 2
 
 
 # ------------------------------------------------------------------------------------ config
@@ -244,6 +259,7 @@ class Config:
     max_call_s: float
     out: Path
     name: str | None
+    force: bool
     quiet: bool
     tiny: bool
     sample_s: float = 0.005  # a timed sample lasts at least this long (many calls when they are short)
@@ -255,8 +271,6 @@ def make_config(args: argparse.Namespace) -> Config:
     gpu = bool(args.gpu)
     tiny = bool(args.tiny)
     sizes = args.sizes or ([1_000] if tiny else list(DEFAULT_GPU_SIZES if gpu else DEFAULT_SIZES))
-    root = repo_root()
-    out = Path(args.out) if args.out else ((root / "bench" / "results") if root else Path("bench-results"))
     cfg = Config(
         sizes=sorted(set(sizes)),
         ops=args.ops or list(OPS),
@@ -269,8 +283,9 @@ def make_config(args: argparse.Namespace) -> Config:
         grid_m=args.grid_m or (8 if tiny else GRID_M),
         target_size=args.target_size or TARGET_SIZE,
         max_call_s=args.max_call_s,
-        out=out,
+        out=Path(args.out) if args.out else Path.cwd(),
         name=args.name,
+        force=bool(args.force),
         quiet=bool(args.quiet),
         tiny=tiny,
     )
@@ -786,16 +801,17 @@ class Harness:
                 info["reason"] = "; ".join(f"{d}: {s}" for d, s in info["dtypes"].items())
             self.backends[base] = info
             self.log(f"backend {base} ({spec}): " + (info.get("device", "") if ok else info["reason"]))
-        if self.cfg.peers:
-            for lib, mod in (("scipy", "scipy.spatial.transform"), ("numpy-quaternion", "quaternion")):
-                try:
-                    importlib.import_module(mod)
-                    self.peer_libs[lib] = "ok"
-                except Exception as exc:  # noqa: BLE001
-                    self.peer_libs[lib] = f"skipped: {_reason(exc)} (pip install 'quatpose[bench]')"
-                    self.log(f"peer {lib}: {self.peer_libs[lib]}")
-            if "drjit" in self.adapters:
-                self.probe_drjit_peers()
+
+    def open_peers(self) -> None:
+        for lib, mod in (("scipy", "scipy.spatial.transform"), ("numpy-quaternion", "quaternion")):
+            try:
+                importlib.import_module(mod)
+                self.peer_libs[lib] = "ok"
+            except Exception as exc:  # noqa: BLE001
+                self.peer_libs[lib] = f"skipped: {_reason(exc)} (pip install 'quatpose[bench]')"
+                self.log(f"peer {lib}: {self.peer_libs[lib]}")
+        if "drjit" in self.adapters:
+            self.probe_drjit_peers()
 
     def probe_drjit_peers(self) -> None:
         """Run each Dr.Jit builtin peer on a few elements in a subprocess first: some abort the process."""
@@ -983,6 +999,13 @@ class Harness:
         started = _dt.datetime.now(_dt.timezone.utc)
         load_before = os.getloadavg() if hasattr(os, "getloadavg") else None
         self.open_backends()
+        machine = machine_info()
+        mode = "gpu" if cfg.gpu else "cpu"
+        # the GPU's default name needs the opened devices; checked before anything is measured
+        name = cfg.name or default_name({"mode": mode, "machine": machine, "backends": self.backends})
+        output_paths(cfg, name)
+        if cfg.peers:
+            self.open_peers()
         interrupted = False
         plan = [(s, True) for s in OVERHEAD_SIZES] + [(s, False) for s in cfg.sizes]
         try:
@@ -1004,12 +1027,12 @@ class Harness:
         root = repo_root()
         result = {
             "schema": SCHEMA,
-            "name": "",
+            "name": name,
             "date": started.isoformat(timespec="seconds"),
             "elapsed_s": round(elapsed, 1),
             "interrupted": interrupted,
-            "mode": "gpu" if cfg.gpu else "cpu",
-            "machine": machine_info(),
+            "mode": mode,
+            "machine": machine,
             "load_avg_before": load_before,
             "load_avg_after": os.getloadavg() if hasattr(os, "getloadavg") else None,
             "versions": versions(),
@@ -1364,7 +1387,7 @@ PEER_STYLE = {
 }
 
 
-def plot(result: dict, path: Path, dtype: str) -> bool:
+def plot(result: dict, path: Path, dtype: str, force: bool) -> bool:
     """Throughput against size per op (backends e2e and kernel, peers, roofline), plus the fractions at the
     target size; sizes below 10^3 (per-call overhead) are in the Markdown table instead."""
     try:
@@ -1452,8 +1475,11 @@ def plot(result: dict, path: Path, dtype: str) -> bool:
                  f"({result['mode']}, {result['date'][:10]}).  Solid: NumPy in and out through the public API "
                  f"(e2e); dashed: kernel-only on the framework's arrays; black: roofline (same run)", fontsize=10)
     fig.tight_layout(rect=(0, 0.1, 1, 0.96))
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        with qio.atomic_output(path, force=force) as f:
+            fig.savefig(f, format="png", dpi=110)
+    finally:
+        plt.close(fig)
     return True
 
 
@@ -1466,25 +1492,29 @@ def default_name(result: dict) -> str:
     return f"cpu-{_slug(mach.get('cpu', 'cpu'))}-{mach.get('cores')}c"
 
 
+def output_paths(cfg: Config, name: str) -> tuple[Path, Path, list[tuple[str, Path]]]:
+    """(JSON, Markdown, [(dtype, PNG)]) of a run, the folder created; InputError for one that exists
+    (without ``--force``) or cannot be written."""
+    try:
+        cfg.out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot create the results folder {cfg.out}: {exc.strerror or exc}") from None
+    js, md = cfg.out / f"{name}.json", cfg.out / f"{name}.md"
+    pngs = [(dtype, cfg.out / (f"{name}.png" if i == 0 else f"{name}-{dtype}.png"))
+            for i, dtype in enumerate(cfg.dtypes)] if cfg.plot else []
+    for path in [js, md] + [png for _, png in pngs]:
+        qio.check_output_path(str(path), force=cfg.force)
+    return js, md, pngs
+
+
 def write_outputs(result: dict, cfg: Config) -> list[Path]:
-    cfg.out.mkdir(parents=True, exist_ok=True)
-    name = cfg.name or default_name(result)
-    result["name"] = name
-    paths = []
-    js = cfg.out / f"{name}.json"
-    with open(js, "w", encoding="utf-8") as f:
-        json.dump(_clean(result), f, indent=1, allow_nan=False)
-        f.write("\n")
-    paths.append(js)
-    md = cfg.out / f"{name}.md"
-    md.write_text(markdown(result), encoding="utf-8")
-    paths.append(md)
-    if cfg.plot:
-        for i, dtype in enumerate(cfg.dtypes):
-            png = cfg.out / (f"{name}.png" if i == 0 else f"{name}-{dtype}.png")
-            if plot(result, png, dtype):
-                paths.append(png)
-    return paths
+    """Write the JSON, the Markdown and the PNGs, each to a temporary file renamed when complete."""
+    js, md, pngs = output_paths(cfg, result["name"])
+    text = json.dumps(_clean(result), indent=1, allow_nan=False) + "\n"
+    for path, content in ((js, text), (md, markdown(result))):
+        with qio.atomic_output(str(path), force=cfg.force) as f:
+            f.write(content.encode("utf-8"))
+    return [js, md] + [png for dtype, png in pngs if plot(result, png, dtype, cfg.force)]
 
 
 def _clean(x):

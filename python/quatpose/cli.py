@@ -150,6 +150,16 @@ examples:
   quatpose compare poses.npz --steps 32 --png cmp.png
 """
 
+BENCH_EPILOG = """\
+Writes NAME.json, NAME.md and NAME.png (and NAME-float64.png with both dtypes) into the
+current folder, or into --out DIR; result files that exist are kept unless --force.  The
+checkout's own script, bench/run_bench.py (bash run.sh bench), writes into bench/results/.
+
+examples:
+  quatpose bench --tiny
+  quatpose bench --ops slerp --dtypes float32 --sizes 1e6,8e6 --out results/
+"""
+
 BACKENDS_EPILOG = """\
 Lists the backends that run here with their default device, the ones that cannot run and
 why, the devices found, and the versions of numpy, warp-lang, drjit and pyopencl.
@@ -286,7 +296,7 @@ def build_parser() -> argparse.ArgumentParser:
     from . import bench  # the harness's options, shared with bench/run_bench.py
 
     p = add("bench", "Benchmark every backend against the memory roofline and the peers (bench/README.md).",
-            "examples:\n  quatpose bench --tiny\n  quatpose bench --ops slerp --dtypes float32 --sizes 1e6,8e6\n")
+            BENCH_EPILOG)
     bench.add_arguments(p)
     p.set_defaults(func=lambda args: bench.run(args))
     return parser
