@@ -86,18 +86,45 @@ def test_json_is_complete_and_sane(tiny_run):
         kernel = [r for r in records if r["runner"] == name and r["kind"] == "kernel" and r["op"] != "interpolate"
                   and r["role"] == "backend"]
         assert kernel and all(r["status"] == "ok" for r in kernel), [r["reason"] for r in kernel if r["status"] != "ok"]
-    # the issue's target table is filled in: a row measured (finite, positive) has a verdict, one not
-    # measured says so; whether a target is met is the benchmark's finding, not a test's
+    # the issue's target table is filled in at the run's largest size; the targets are defined at
+    # N = 8M, so a tiny run shows the values without a verdict
     targets = {t["what"]: t for t in result["targets"]}
     assert any(w.startswith("slerp pairwise, best backend") for w in targets)
     assert any(w.startswith("every backend against SciPy") for w in targets)
     for t in targets.values():
-        assert t["target"] and t["detail"] and t["pass"] in (True, False, None), t
-        assert (t["measured"] is None) == (t["pass"] is None), t
+        assert t["target"] and t["detail"] and t["pass"] is None and t["size"] == 1000, t
+        assert t["verdict"] == ("not measured" if t["measured"] is None else "not evaluated at this size"), t
         assert t["measured"] is None or _finite_positive(t["measured"]), t
         assert t["kernel_only"] is None or _finite_positive(t["kernel_only"]), t
     for what in ("slerp pairwise, best backend", "slerp grid N×M (M = 8)"):  # the NumPy reference always runs
         assert targets[what]["measured"] is not None, targets[what]
+
+
+def test_targets_get_a_verdict_only_at_the_size_they_are_defined_at(tiny_run):
+    """The tiny run's records relabelled as N = 8M: the same values now pass or fail (which one is the
+    benchmark's finding, not a test's), and the report says so where the tiny run said "not evaluated"."""
+    out, proc = tiny_run
+    assert "FAIL" not in proc.stderr and "  not evaluated at this size  slerp pairwise, best backend: " in proc.stderr
+    result = json.loads((out / "ci.json").read_text())
+    at_tiny = {t["what"]: t for t in result["targets"]}
+    for r in result["records"]:
+        if not r["overhead"]:
+            r["size"] = bench.TARGET_SIZE
+    result["config"]["target_size"] = bench.TARGET_SIZE
+    result["targets"] = bench.targets(result)
+    assert [t["what"] for t in result["targets"]] == list(at_tiny)
+    for t in result["targets"]:
+        assert t["measured"] == at_tiny[t["what"]]["measured"], t
+        if t["measured"] is None:
+            assert t["verdict"] == "not measured" and t["pass"] is None, t
+        else:
+            assert t["verdict"] == ("pass" if t["pass"] else "fail") and t["pass"] in (True, False), t
+    md = bench.markdown(result)
+    assert "not evaluated" not in md and "no verdict" not in md
+    assert f"## Targets (N = {bench.TARGET_SIZE:,}, float32, end-to-end (kernel-only alongside))" in md
+    for t in result["targets"]:
+        cell = f"**{t['verdict']}**" if t["pass"] is not None else t["verdict"]
+        assert f"| {cell} | {t['detail']} |" in md, t
 
 
 def test_rooflines_and_fractions_follow_the_stated_convention(tiny_run):
@@ -143,11 +170,12 @@ def test_markdown_has_the_tables(tiny_run):
     assert "| slerp pairwise, best backend | ≥ 0.8 of roofline |" in md
     assert "STREAM" in md
     lines = md.splitlines()
+    assert "## Targets (N = 1,000, float32, end-to-end (kernel-only alongside); the targets are defined at " \
+           "N = 8,000,000, so no verdict at this size)" in md
     for t in result["targets"]:  # one row per target, with its verdict
         row = [line for line in lines if line.startswith(f"| {t['what']} | {t['target']} |")]
         assert len(row) == 1, t["what"]
-        verdict = "–" if t["pass"] is None else ("**pass**" if t["pass"] else "**fail**")
-        assert row[0].endswith(f"| {verdict} | {t['detail']} |"), row[0]
+        assert row[0].endswith(f"| {t['verdict']} | {t['detail']} |"), row[0]
     table = lines[lines.index("## All ops at N = 1,000, float32"):]
     for title in {r["title"] for r in result["records"] if r["size"] == 1000}:  # a row per op in the size table
         assert any(line.startswith(f"| {title} |") for line in table), title

@@ -210,7 +210,8 @@ def add_arguments(parser: argparse.ArgumentParser, default_out: Path | None = No
     parser.add_argument("--grid-m", type=int, default=None, metavar="M",
                         help=f"times per pair of the grid ops (default {GRID_M}): N = size / M pairs")
     parser.add_argument("--target-size", type=_size, default=None, metavar="N",
-                        help=f"size of the target table (default {TARGET_SIZE:,}, else the largest run)")
+                        help=f"size of the target table (default {TARGET_SIZE:,}, else the largest run); the "
+                             f"targets are defined at {TARGET_SIZE:,}, so only there do they get a verdict")
     parser.add_argument("--max-call-s", type=float, default=1.0, metavar="S",
                         help="skip a measurement whose single call is predicted (from the previous size) to take "
                              "longer than S seconds (default 1.0; the NumPy reference and SciPy at large sizes)")
@@ -1116,7 +1117,12 @@ def _rate(rec: dict | None) -> float | None:
 
 
 def targets(result: dict) -> list[dict]:
-    """The issue's target table, filled in from this run (float32, target size)."""
+    """The issue's target table, filled in from this run (float32, target size).
+
+    Each row's ``verdict`` is "pass" or "fail" only at N = TARGET_SIZE, where the
+    targets are defined; at another size the values are shown with the verdict
+    "not evaluated at this size" (``pass`` None), and "not measured" without a value.
+    """
     recs = result["records"]
     size = _target_size(result)
     gpu = result["mode"] == "gpu"
@@ -1124,6 +1130,7 @@ def targets(result: dict) -> list[dict]:
     if size is None:
         return rows
     dtype = "float32"
+    evaluated = size == TARGET_SIZE
 
     def one(op, runner, role="backend", kind="e2e", sz=size):
         found = [r for r in _find(recs, op=op, runner=runner, role=role, kind=kind, size=sz, dtype=dtype)
@@ -1131,8 +1138,14 @@ def targets(result: dict) -> list[dict]:
         return found[0] if found else None
 
     def row(what, target, measured, ok, detail, kernel=None):
+        if measured is None:
+            ok, verdict = None, "not measured"
+        elif not evaluated:
+            ok, verdict = None, "not evaluated at this size"
+        else:
+            verdict = "pass" if ok else "fail"
         rows.append({"what": what, "target": target, "measured": measured, "kernel_only": kernel,
-                     "pass": ok, "detail": detail})
+                     "pass": ok, "verdict": verdict, "detail": detail})
 
     def frac_row(what, target, recs_e2e, recs_k, threshold):
         e = [r for r in recs_e2e if r and r.get("fraction") is not None]
@@ -1193,8 +1206,16 @@ def targets(result: dict) -> list[dict]:
     else:
         row("every backend against SciPy (slerp)", f"≥ {T_SCIPY:g}×", None, None, "not measured")
     for r in rows:
-        r["note"] = note
+        r["note"], r["size"] = note, size
     return rows
+
+
+def _targets_heading(result: dict) -> str:
+    """What the target table is of, and whether it has verdicts."""
+    first = result["targets"][0]
+    if first["size"] == TARGET_SIZE:
+        return first["note"]
+    return f"{first['note']}; the targets are defined at N = {TARGET_SIZE:,}, so no verdict at this size"
 
 
 # ------------------------------------------------------------------------------------ output
@@ -1237,13 +1258,13 @@ def markdown(result: dict) -> str:
         "",
     ]
     if result["targets"]:
-        lines += [f"## Targets ({result['targets'][0]['note']})", "",
-                  "| what | target | measured (e2e) | kernel-only | pass | detail |", "|---|---|---|---|---|---|"]
+        lines += [f"## Targets ({_targets_heading(result)})", "",
+                  "| what | target | measured (e2e) | kernel-only | verdict | detail |", "|---|---|---|---|---|---|"]
         for t in result["targets"]:
             unit = "×" if "×" in t["target"] else ""
             def f(x):
                 return "–" if x is None else (f"{x:.0f}{unit}" if unit and x >= 10 else f"{x:.2f}{unit}")
-            ok = "–" if t["pass"] is None else ("**pass**" if t["pass"] else "**fail**")
+            ok = f"**{t['verdict']}**" if t["pass"] is not None else t["verdict"]
             lines.append(f"| {t['what']} | {t['target']} | {f(t['measured'])} | {f(t['kernel_only'])} | {ok} | {t['detail']} |")
         lines.append("")
     backends = [b for b in result["backends"]]
@@ -1459,7 +1480,7 @@ def plot(result: dict, path: Path, dtype: str, force: bool) -> bool:
             else:
                 ax.bar(xs, vals, width * 0.45, color=COLORS.get(b), alpha=alpha)
     ax.axhline(T_BEST, color="black", ls="--", lw=1)
-    ax.text(len(ops) - 0.5, T_BEST, f"{T_BEST} target ", ha="right", va="bottom", fontsize=7)
+    ax.text(len(ops) - 0.5, T_BEST, f"{T_BEST} target (at N = {TARGET_SIZE:,}) ", ha="right", va="bottom", fontsize=7)
     ax.set_xticks(range(len(ops)))
     ax.set_xticklabels([TITLES[op].replace(" pairwise", "").replace(" + positions", "+p").replace(" N×M", "")
                         for op in ops], rotation=35, ha="right", fontsize=7)
@@ -1538,10 +1559,12 @@ def run(args: argparse.Namespace) -> int:
     result = harness.run()
     paths = write_outputs(result, cfg)
     if not cfg.quiet:
+        if result["targets"]:
+            sys.stderr.write(f"targets ({_targets_heading(result)}):\n")
         for t in result["targets"]:
-            ok = "-" if t["pass"] is None else ("PASS" if t["pass"] else "FAIL")
+            ok = t["verdict"].upper() if t["pass"] is not None else t["verdict"]
             val = "-" if t["measured"] is None else f"{t['measured']:.3g}"
-            sys.stderr.write(f"  {ok:4}  {t['what']}: {val} (target {t['target']}; {t['detail']})\n")
+            sys.stderr.write(f"  {ok}  {t['what']}: {val} (target {t['target']}; {t['detail']})\n")
         sys.stderr.write(f"wrote {', '.join(str(p) for p in paths)} in {result['elapsed_s']:.0f} s\n")
     return 130 if result.get("interrupted") else 0
 
