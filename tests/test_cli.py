@@ -609,6 +609,9 @@ def _is_png(path):
     return len(data) > 10_000 and data[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+DEMO_PNGS = ["quatpose_demo_frames.png", "quatpose_demo_metrics.png"]
+
+
 def test_demo_small(tmp_path, capsys, monkeypatch):
     pytest.importorskip("matplotlib")
     monkeypatch.chdir(tmp_path)
@@ -618,13 +621,23 @@ def test_demo_small(tmp_path, capsys, monkeypatch):
     assert "poses/s" in out and "max |dq|" in out and "(+0.0000, -0.7071, +0.0000, +0.7071)" in out
     assert _is_png(tmp_path / "quatpose_demo_frames.png")
     assert _is_png(tmp_path / "quatpose_demo_metrics.png")
-    assert sorted(os.listdir(tmp_path)) == ["quatpose_demo_frames.png", "quatpose_demo_metrics.png"]
-    # a second run replaces the demo's own pictures and leaves nothing else behind
-    before = (tmp_path / "quatpose_demo_frames.png").stat().st_mtime_ns
-    rc, _, err = run(capsys, "demo", "--small")
+    assert sorted(os.listdir(tmp_path)) == DEMO_PNGS
+
+
+def test_demo_keeps_existing_pictures_unless_force(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    out_dir = tmp_path / "pictures"
+    out_dir.mkdir()
+    (out_dir / "quatpose_demo_metrics.png").write_bytes(b"precious")
+    rc, out, err = run(capsys, "demo", "--small", "--backend", "numpy", "--out", out_dir)
+    line = assert_refused(rc, err, out_dir, ["quatpose_demo_metrics.png"])
+    assert line == f"quatpose: error: output exists: {out_dir / 'quatpose_demo_metrics.png'} (use --force to overwrite)"
+    assert out == ""  # refused before the demo ran
+    assert (out_dir / "quatpose_demo_metrics.png").read_bytes() == b"precious"
+    rc, out, err = run(capsys, "demo", "--small", "--backend", "numpy", "--out", out_dir, "--force")
     assert rc == 0, err
-    assert (tmp_path / "quatpose_demo_frames.png").stat().st_mtime_ns >= before
-    assert sorted(os.listdir(tmp_path)) == ["quatpose_demo_frames.png", "quatpose_demo_metrics.png"]
+    assert f"Wrote {out_dir / 'quatpose_demo_frames.png'}" in out
+    assert sorted(os.listdir(out_dir)) == DEMO_PNGS and all(_is_png(out_dir / name) for name in DEMO_PNGS)
 
 
 def test_demo_small_from_environment(tmp_path, capsys, monkeypatch):

@@ -130,11 +130,13 @@ Prints the lecture's example (G = F, H = -90 degrees about y) step by step, then
 1,000,000 random pose pairs x 32 steps on the default backend ("auto") and checks a sample
 of 1000 pairs against the NumPy reference.  Writes {DEMO_FRAMES_PNG} (frames drawn as
 axis triads for slerp, frame-lerp and euler-lerp) and {DEMO_METRICS_PNG} (quality metrics)
-into the current folder (needs matplotlib: pip install 'quatpose[plot]').
+into the current folder or --out DIR (needs matplotlib: pip install 'quatpose[plot]');
+pictures that exist are kept unless --force (checked before anything runs).
 --small (or QUATPOSE_DEMO_SMALL=1 in the environment) uses 10,000 pairs.
 
-example:
+examples:
   quatpose demo --small
+  quatpose demo --small --out pictures --force
 """
 
 COMPARE_EPILOG = f"""\
@@ -277,6 +279,8 @@ def build_parser() -> argparse.ArgumentParser:
             DEMO_EPILOG)
     p.add_argument("--small", action="store_true", help="10,000 pairs instead of 1,000,000 (also QUATPOSE_DEMO_SMALL=1)")
     p.add_argument("--backend", default="auto", metavar="B", help="backend for the benchmark (default auto)")
+    p.add_argument("--out", default=".", metavar="DIR", help="folder for the pictures (default: the current folder)")
+    p.add_argument("--force", action="store_true", help="overwrite the pictures if they exist")
     p.set_defaults(func=cmd_demo)
 
     p = add("compare", "The methods side by side: quality metrics as a table and a picture.", COMPARE_EPILOG)
@@ -1007,16 +1011,17 @@ def cmd_demo(args) -> int:
     ip = _interpolation()
     small = args.small or os.environ.get("QUATPOSE_DEMO_SMALL", "").strip().lower() not in ("", "0", "false", "no")
     _check_backend_name(args.backend)
-    # The demo's pictures are its own regenerated artefacts with fixed names, so a
-    # second run replaces them (still atomically) instead of refusing.
-    for png in (DEMO_FRAMES_PNG, DEMO_METRICS_PNG):
-        qio.check_output_path(png, force=True)
+    frames_png = os.path.join(args.out, DEMO_FRAMES_PNG)
+    metrics_png = os.path.join(args.out, DEMO_METRICS_PNG)
     try:
         _matplotlib()
         plots = True
     except InputError as exc:
         plots = False
         plot_reason = str(exc)
+    if plots:
+        for png in (frames_png, metrics_png):
+            qio.check_output_path(png, force=args.force)
 
     # 1. the lecture's example
     title, q0, q1 = _demo_cases()[0]
@@ -1090,11 +1095,10 @@ def cmd_demo(args) -> int:
     if not plots:
         _out(f"3. Pictures skipped: {plot_reason}")
         return 0
-    _draw_frames_png(DEMO_FRAMES_PNG, force=True)
-    _draw_metrics_png(DEMO_METRICS_PNG, force=True)
-    here = os.getcwd()
-    _out(f"3. Wrote {os.path.join(here, DEMO_FRAMES_PNG)} (frames along the path: slerp, frame-lerp, euler-lerp)")
-    _out(f"   and {os.path.join(here, DEMO_METRICS_PNG)} (angular step, orthonormality, geodesic distance, frame dependence)")
+    _draw_frames_png(frames_png, force=args.force)
+    _draw_metrics_png(metrics_png, force=args.force)
+    _out(f"3. Wrote {os.path.abspath(frames_png)} (frames along the path: slerp, frame-lerp, euler-lerp)")
+    _out(f"   and {os.path.abspath(metrics_png)} (angular step, orthonormality, geodesic distance, frame dependence)")
     return 0
 
 
