@@ -357,6 +357,20 @@ def test_metrics_on_known_sequences():
     np.testing.assert_allclose(orthonormality_error(np.stack([np.eye(3), sheared])), [0, 0.1], atol=1e-16)
 
 
+@pytest.mark.parametrize("arc", [1e-2, 1e-4, 1e-6])
+def test_geodesic_deviation_is_exact_on_short_arcs(arc):
+    """Camera frames at 30 Hz are ~1e-3 rad apart: slerp's samples are on the arc to rounding (they read
+    ~1e-9 rad off at 1e-6), and a sample 1e-9 rad off it (about x, the arc is about z) reads 1e-9."""
+    r = quatpose.random((20,), seed=5)  # the arcs start anywhere: the metric must not rely on zeros
+    q0 = r
+    q1 = quatpose.multiply(r, quatpose.from_axis_angle([0, 0, 1], arc))
+    on = interpolate(q0, q1, 9, backend="numpy")
+    assert geodesic_deviation(on, q0, q1).max() < 1e-14
+    halfway = quatpose.multiply(r, quatpose.from_axis_angle([0, 0, 1], arc / 2))
+    off = quatpose.multiply(halfway, quatpose.from_axis_angle([1, 0, 0], 1e-9))
+    np.testing.assert_allclose(geodesic_deviation(off[:, None], q0, q1), 1e-9, rtol=1e-6)
+
+
 # --------------------------------------------------------------------------- trajectories
 
 

@@ -752,6 +752,9 @@ def geodesic_deviation(q: Any, q0: Any, q1: Any) -> np.ndarray:
     r1 = np.where(np.sum(e0 * r1, axis=-1, keepdims=True) < 0, -r1, r1)
     c = np.sum(e0 * r1, axis=-1, keepdims=True)
     d = r1 - c * e0
+    # Twice (Gram–Schmidt): on a short arc |d| is about the arc's length, and after one pass the rounding
+    # of c leaves e1 = d/|d| a component ~1e-16/|d| along q0, which would read as a deviation that large.
+    d = d - np.sum(d * e0, axis=-1, keepdims=True) * e0
     dn = np.linalg.norm(d, axis=-1, keepdims=True)
     degenerate = dn[..., 0] < 1e-15
     e1 = d / np.where(dn == 0, 1.0, dn)
