@@ -193,14 +193,32 @@ def test_frame_lerp_returns_raw_frames_and_nearest_rotation():
 
 @pytest.mark.parametrize("seq", ["xyz", "ZYX", "zxz"])
 def test_euler_lerp_matches_scipy(seq):
-    q0 = quatpose.random((5,), seed=11)
-    q1 = quatpose.random((5,), seed=12)
+    """Each of SciPy's angles moves by its difference wrapped into [-π, π]: the shorter way round."""
+    q0 = quatpose.random((40,), seed=11)
+    q1 = quatpose.random((40,), seed=12)
     poses = interpolate(q0, q1, 7, method="euler-lerp", seq=seq, backend="numpy")
     e0 = Rotation.from_quat(q0).as_euler(seq)
-    e1 = Rotation.from_quat(q1).as_euler(seq)
+    step = np.angle(np.exp(1j * (Rotation.from_quat(q1).as_euler(seq) - e0)))
+    assert (np.abs(step) > np.pi / 2).any()  # pairs whose angles wrap are among them
     t = poses.t[None, :, None]
-    ref = Rotation.from_euler(seq, ((1 - t) * e0[:, None] + t * e1[:, None]).reshape(-1, 3)).as_matrix()
+    ref = Rotation.from_euler(seq, (e0[:, None] + t * step[:, None]).reshape(-1, 3)).as_matrix()
     np.testing.assert_allclose(matrices(poses.q), ref, atol=1e-9)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_euler_lerp_across_the_180_degree_wrap_takes_the_small_step(dtype):
+    """A heading from 179° to -179° turns by 2°, not by 358° the other way (which read as 168° off the
+    geodesic on 30 Hz camera data); what is left off the geodesic is the method's own, small here."""
+    g = quatpose.from_euler("xyz", np.deg2rad([10.0, 20.0, 179.0])).astype(dtype)
+    h = quatpose.from_euler("xyz", np.deg2rad([12.0, 21.0, -179.0])).astype(dtype)
+    poses = interpolate(g, h, 9, method="euler-lerp", backend="numpy")
+    assert poses.q.dtype == dtype
+    angles = np.rad2deg(quatpose.to_euler(poses.q[0].astype(np.float64), "xyz"))
+    np.testing.assert_allclose(angles[:, :2], np.linspace([10.0, 20.0], [12.0, 21.0], 9), atol=1e-4)
+    np.testing.assert_allclose(np.remainder(angles[:, 2], 360.0), np.linspace(179.0, 181.0, 9), atol=1e-4)
+    assert 1e-3 < np.rad2deg(geodesic_deviation(poses, g, h)[0]) < 0.05
+    slerp = interpolate(g, h, 9, backend="numpy")
+    assert geodesic_deviation(slerp, g, h)[0] < TOL[np.dtype(dtype)]
 
 
 def test_positions_interpolate_linearly_with_exact_ends():

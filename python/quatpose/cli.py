@@ -93,7 +93,7 @@ INTERPOLATE_EPILOG = f"""\
 methods: slerp (constant angular speed on the geodesic), nlerp (same path, not constant
 speed), frame-lerp (convex combination of the frame vectors: not orthonormal in between;
 q is that of the nearest rotation), euler-lerp (convex combination of Euler angles in
---seq: depends on the reference frame).
+--seq, each the shorter way round: depends on the reference frame).
 
 {PAIR_FORMATS}
 {OUTPUT_FORMATS}

@@ -9,8 +9,8 @@ produce the intermediate poses, for many pairs at once.
   geodesic but not at constant speed), and the lecture's two "ideas that do not
   work", kept on purpose so their failure can be measured: ``"frame-lerp"``
   (convex combination of the frame vectors, not orthonormal in between) and
-  ``"euler-lerp"`` (convex combination of Euler angles, which depends on the
-  reference frame F and on the axis sequence).
+  ``"euler-lerp"`` (convex combination of Euler angles, each the shorter way
+  round, which depends on the reference frame F and on the axis sequence).
 * :class:`Trajectory` — piecewise interpolation through K keyframes at given
   times, batched over B independent trajectories: ``"slerp"`` (C⁰) or
   ``"squad"`` (Shoemake's spherical quadrangle, C¹ in time also for non-uniform
@@ -268,7 +268,12 @@ def interpolate(q0: Any, q1: Any, steps: int | None = None, *, t: Any = None, p0
         ``"euler-lerp"`` — the lecture's second failed idea: the convex
         combination ``(1 − t) Θ_g + t Θ_h`` of the Euler angles in sequence
         ``seq`` (SciPy's strings; angles as :func:`quatpose.to_euler` returns
-        them, no unwrapping).  The result depends on F and on ``seq``.
+        them), each angle going the shorter way round: an angle of Θ_h is
+        shifted by a whole turn where that brings it within π of Θ_g's, so a
+        heading that crosses ±180° moves by its small step, not by almost a
+        full turn the other way (a bookkeeping artefact, not the method's
+        flaw).  What remains is the method's own: off the geodesic, uneven
+        speed, dependent on F and on ``seq``, erratic near gimbal lock.
     seq : Euler sequence for ``"euler-lerp"`` (ignored otherwise).
     backend, check : as everywhere in quatpose.
 
@@ -323,7 +328,7 @@ def interpolate(q0: Any, q1: Any, steps: int | None = None, *, t: Any = None, p0
         q = _sign_continuous(q)
     else:  # euler-lerp
         e0 = _api.to_euler(qa, seq, backend=backend, check=False)
-        e1 = _api.to_euler(qb, seq, backend=backend, check=False)
+        e1 = _shorter_way_round(e0, _api.to_euler(qb, seq, backend=backend, check=False))
         w = tt[None, :, None]
         angles = (1 - w) * e0[:, None] + w * e1[:, None]
         q = _api.from_euler(seq, angles, backend=backend, check=check)
@@ -339,6 +344,13 @@ def interpolate(q0: Any, q1: Any, steps: int | None = None, *, t: Any = None, p0
         p = _pool.empty((len(ends), len(tt), 3), np.result_type(weights, ends))
         np.matmul(weights, ends, out=p)
     return Poses(t=tt, q=np.asarray(q, dtype=dtype), p=p, frames=out_frames, method=method)
+
+
+def _shorter_way_round(e0: np.ndarray, e1: np.ndarray) -> np.ndarray:
+    """``e1`` with a whole turn added or taken where that brings an angle within π of ``e0``'s (the same
+    rotation); an angle already within π stays exactly as it is, so the end of the lerp stays exact."""
+    diff = e1 - e0
+    return np.where(diff > np.pi, e1 - 2 * np.pi, np.where(diff < -np.pi, e1 + 2 * np.pi, e1))
 
 
 def _sign_continuous(q: np.ndarray) -> np.ndarray:
