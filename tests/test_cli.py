@@ -649,19 +649,101 @@ def test_demo_small_from_environment(tmp_path, capsys, monkeypatch):
     assert "10,000 random pose pairs" in out
 
 
+def _compare_figures(monkeypatch):
+    """The figures ``compare`` saves, drawn (so that their tick labels are formatted), as they are saved."""
+    from quatpose import cli
+
+    figures = []
+    save = cli._save_png
+
+    def keep(fig, canvas_cls, path, force):
+        save(fig, canvas_cls, path, force)
+        fig.canvas.draw()
+        figures.append(fig)
+
+    monkeypatch.setattr(cli, "_save_png", keep)
+    return figures
+
+
+def _metric_rows(out):
+    """The printed table as {method: {column: text}} (columns are at least 3 spaces apart)."""
+    lines = out.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("method "))
+    header = lines[start].split("   ")
+    columns = [c.strip() for c in header if c.strip()][1:]
+    rows = {}
+    for line in lines[start + 1:start + 1 + len(ip.METHODS)]:
+        method, *cells = [c.strip() for c in line.split("   ") if c.strip()]
+        rows[method] = dict(zip(columns, cells))
+    return rows
+
+
+def _axes_titled(fig, words):
+    return next(ax for ax in fig.axes if words in ax.get_title())
+
+
 def test_compare(tmp_path, capsys, monkeypatch):
     pytest.importorskip("matplotlib")
     monkeypatch.chdir(tmp_path)
+    figures = _compare_figures(monkeypatch)
     rc, out, err = run(capsys, "compare", "--backend", "numpy")
     assert rc == 0, err
     for method in ip.METHODS:
         assert method in out
     assert "orthonormality error" in out and _is_png(tmp_path / "quatpose_compare.png")
+    # pairs are numbered from 0, as in every message: the lecture's example is pair 0, the one drawn pair 1
+    (fig,) = figures
+    assert "the lecture's example (pair 0), a general pair (pair 1)" in fig.texts[0].get_text()
+    assert _axes_titled(fig, "angular step").get_title().startswith("pair 1 (the general pair): ")
     q0, q1, _, _ = make_pairs(12)
     write_csv(tmp_path / "in.csv", qio.CSV_QUATERNION_COLUMNS, [q0, q1])
     rc, out, err = run(capsys, "compare", "in.csv", "--png", "mine.png", "--limit", 5, "--backend", "numpy")
     assert rc == 0, err
     assert "first 5 of 12" in out and _is_png(tmp_path / "mine.png")
+
+
+def _camera_pairs(path, n=40):
+    """Consecutive frames of a 30 Hz camera panning at 1.733°/s (0.0578° a frame, 0.00385° between 16
+    samples) whose heading crosses ±180° after 0.29 s, with a slight wobble of pitch and roll."""
+    t = np.arange(n + 1) / 30.0
+    angles = np.stack([0.01 * np.sin(2 * np.pi * 0.3 * t), -10 + 0.02 * np.sin(np.pi * t), 179.5 + 1.733 * t], -1)
+    q = quatpose.from_euler("xyz", np.deg2rad(angles), backend="numpy")
+    write_csv(path, qio.CSV_QUATERNION_COLUMNS, [q[:-1], q[1:]])
+
+
+def test_compare_on_small_camera_steps(tmp_path, capsys, monkeypatch):
+    """The issue's picture: offset-notation axis, every speed label "1", euler-lerp 168° off the geodesic."""
+    pytest.importorskip("matplotlib")
+    _camera_pairs(tmp_path / "pairs.csv")
+    figures = _compare_figures(monkeypatch)
+    rc, out, err = run(capsys, "compare", tmp_path / "pairs.csv", "--png", tmp_path / "out.png", "--backend", "numpy")
+    assert rc == 0, err
+    rows = _metric_rows(out)
+    for method in ("slerp", "nlerp", "frame-lerp"):  # on the geodesic to rounding (read 1.1e-10° before)
+        assert float(rows[method]["geodesic deviation (deg)"]) < 1e-12, rows[method]
+    # the heading's wrap is not the method's: its small steps stay near the geodesic (168° before)
+    assert float(rows["euler-lerp"]["geodesic deviation (deg)"]) < 1e-3, rows["euler-lerp"]
+    assert float(rows["euler-lerp"]["frame dependence (deg)"]) < 1e-3, rows["euler-lerp"]
+    assert rows["nlerp"]["speed max/min"].startswith("1 + "), rows["nlerp"]  # not uniform, though nearly
+    (fig,) = figures
+    speed = _axes_titled(fig, "speed max/min")
+    labels = [t.get_text() for t in speed.texts]
+    assert labels == [rows[m]["speed max/min"] for m in ip.METHODS] and "1" not in labels
+    steps = _axes_titled(fig, "angular step")
+    assert steps.get_title().startswith("pair 0 (line 2) of pairs.csv: ")
+    assert steps.yaxis.get_offset_text().get_text() == ""
+    shown = [(float(label.get_text()), loc) for label, loc in zip(steps.get_yticklabels(), steps.get_yticks())
+             if label.get_text()]
+    assert len(shown) >= 3 and all(np.isclose(value, 0.00385, rtol=0.01) for value, _ in shown), shown
+    assert all(abs(value - loc) <= 1e-9 * loc for value, loc in shown), shown  # each label is its tick's value
+
+
+def test_speed_ratio_text_tells_nearly_uniform_from_uniform():
+    from quatpose.cli import SPEED_RATIO, _metric_text
+
+    assert [_metric_text(SPEED_RATIO, v) for v in (1.0, 1 + 5.6e-8, 1.026, 2.4286, 2531.2, np.inf)] == \
+        ["1", "1 + 5.6e-08", "1.026", "2.429", "2531", "inf"]
+    assert _metric_text("orthonormality error", 2.54e-07) == "2.54e-07"
 
 
 def test_backends(capsys):

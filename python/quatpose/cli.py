@@ -145,7 +145,9 @@ or, without IN, embedded example pairs, with every method, and prints a table of
 metrics: orthonormality error of the frames (max |F F^T - I|), angular-speed uniformity
 (max/min angle between consecutive samples; 1 is perfect), deviation from the geodesic
 (degrees) and dependence on the reference frame F (degrees; F rotated by a fixed rotation).
-Writes the picture {COMPARE_PNG} (or --png PATH).
+Writes the picture {COMPARE_PNG} (or --png PATH): the metrics as bars, and the
+angular step per sample of one pair: pair 0 of IN, or the embedded general pair, pair 1
+(pairs are numbered from 0, as in every message; a CSV pair also by its line).
 
 examples:
   quatpose compare
@@ -787,6 +789,9 @@ def _frame_change(dtype=np.float64) -> np.ndarray:
     return quatpose.from_axis_angle(np.array([1.0, 2.0, 3.0]), np.deg2rad(70.0), backend="numpy").astype(dtype)
 
 
+SPEED_RATIO = "speed max/min"
+
+
 def _method_metrics(q0: np.ndarray, q1: np.ndarray, steps: int, seq: str, backend: str) -> dict[str, dict[str, float]]:
     """Per method: max orthonormality error, worst speed ratio, max geodesic deviation (deg), max frame dependence (deg)."""
     ip = _interpolation()
@@ -799,11 +804,21 @@ def _method_metrics(q0: np.ndarray, q1: np.ndarray, steps: int, seq: str, backen
         dep = ip.frame_dependence(method, q0, q1, steps, _frame_change(q0.dtype), seq=seq, backend=backend)
         out[method] = {
             "orthonormality error": ortho,
-            "speed max/min": float(np.max(ratio)),
+            SPEED_RATIO: float(np.max(ratio)),
             "geodesic deviation (deg)": float(np.rad2deg(np.max(geo))),
             "frame dependence (deg)": float(np.rad2deg(np.max(dep))),
         }
     return out
+
+
+def _metric_text(column: str, value: float) -> str:
+    """A metric as the table and the picture show it; a speed ratio near 1 as ``1 + 2.1e-07``, so that
+    a nearly uniform method is told apart from a uniform one (and 1.026 from 1)."""
+    if not math.isfinite(value):
+        return str(value)
+    if column == SPEED_RATIO:
+        return f"1 + {value - 1:.2g}" if 1 < value < 1.001 else f"{value:.4g}"
+    return f"{value:.3g}"
 
 
 def _print_metric_table(metrics: dict[str, dict[str, float]]) -> None:
@@ -812,12 +827,7 @@ def _print_metric_table(metrics: dict[str, dict[str, float]]) -> None:
     widths = [len(c) + 3 for c in cols]
     _out("method".ljust(12) + "".join(c.rjust(w) for c, w in zip(cols, widths)))
     for method in methods:
-        row = method.ljust(12)
-        for c, w in zip(cols, widths):
-            value = metrics[method][c]
-            text = "inf" if math.isinf(value) else f"{value:.3g}"
-            row += text.rjust(w)
-        _out(row)
+        _out(method.ljust(12) + "".join(_metric_text(c, metrics[method][c]).rjust(w) for c, w in zip(cols, widths)))
 
 
 # --------------------------------------------------------------------------- pictures
@@ -967,38 +977,55 @@ def _draw_metrics_png(path: str, force: bool) -> None:
     _save_png(fig, Canvas, path, force)
 
 
-def _draw_compare_png(path: str, force: bool, metrics: dict[str, dict[str, float]], label: str, q_first: tuple,
-                      steps: int, seq: str, backend: str) -> None:
+def _draw_compare_png(path: str, force: bool, metrics: dict[str, dict[str, float]], label: str,
+                      shown: tuple[str, np.ndarray, np.ndarray], steps: int, seq: str, backend: str) -> None:
+    """The four metrics as bars (log scale) and the angular steps of the pair ``shown`` = (name, q0, q1)."""
     Figure, Canvas = _matplotlib()
+    from matplotlib.ticker import ScalarFormatter
+
     ip = _interpolation()
-    fig = Figure(figsize=(14, 8))
+    fig = Figure(figsize=(15, 8))
     fig.suptitle(f"quatpose compare: {label}", fontsize=12)
     cols = list(next(iter(metrics.values())))
     methods = list(metrics)
     for i, c in enumerate(cols):
         ax = fig.add_subplot(2, 3, i + 1 if i < 2 else i + 2)
         values = [metrics[m][c] for m in methods]
-        floor = 1.0 if c == "speed max/min" else 1e-17
-        shown = [min(max(v, floor), 1e300) if math.isfinite(v) else 1e300 for v in values]
-        bars = ax.bar(methods, shown, color=[METHOD_COLORS[m] for m in methods])
+        # A speed ratio is drawn as its excess over 1: on a log axis from 1, ratios of 1 + 1e-7 and 1.03
+        # would both be invisible bars.  Exact zeros sit on a floor of 1e-17.
+        excess = c == SPEED_RATIO
+        heights = [min(max(v - 1 if excess else v, 1e-17), 1e300) if math.isfinite(v) else 1e300 for v in values]
+        bars = ax.bar(methods, heights, color=[METHOD_COLORS[m] for m in methods])
         ax.set_yscale("log")
+        ax.set_ylim(min(heights) / 3, max(heights) * 30)  # room for the labels; at least two decades
         for bar, v in zip(bars, values):
-            ax.text(bar.get_x() + bar.get_width() / 2, bar.get_height(), f"{v:.2g}", ha="center", va="bottom", fontsize=8)
-        ax.set_title(c + " (max over pairs)", fontsize=10)
+            ax.text(bar.get_x() + bar.get_width() / 2, bar.get_height(), _metric_text(c, v), ha="center",
+                    va="bottom", fontsize=8)
+        ax.set_title((f"{c} − 1 (0 = uniform speed)" if excess else c) + ", max over pairs", fontsize=10)
         ax.tick_params(axis="x", labelsize=8)
     ax = fig.add_subplot(1, 3, 3)
-    index, q0, q1 = q_first
+    name, q0, q1 = shown
+    lo, hi = math.inf, 0.0
     for method in methods:
         poses = ip.interpolate(q0, q1, steps, method=method, seq=seq, backend=backend)
+        step = np.rad2deg(_step_angles(poses.q[0]))
+        lo, hi = min(lo, float(step.min())), max(hi, float(step.max()))
         wide = method == "slerp"
-        ax.plot(np.arange(1, steps), np.rad2deg(_step_angles(poses.q[0])), marker=".", color=METHOD_COLORS[method],
+        ax.plot(np.arange(1, steps), step, marker=".", color=METHOD_COLORS[method],
                 label=method, linewidth=4 if wide else 1.5, alpha=0.6 if wide else 1.0, zorder=1 if wide else 2)
-    ax.set_title(f"pair {index}: angular step per sample (flat = uniform speed)", fontsize=10)
+    spread = 1.0 if hi == 0 else (math.inf if lo == 0 else hi / lo)
+    ax.set_title(f"{name}: angular step per sample\n"
+                 f"flat = uniform speed; largest / smallest step: {_metric_text(SPEED_RATIO, spread)}", fontsize=10)
+    # Small steps vary in their 7th digit: the tick labels are the values themselves (no offset, no
+    # "1e-3" factor), with as many digits as tell the ticks apart.
+    formatter = ScalarFormatter(useOffset=False)
+    formatter.set_scientific(False)
+    ax.yaxis.set_major_formatter(formatter)
     ax.set_xlabel("sample index")
-    ax.set_ylabel("degrees")
+    ax.set_ylabel("step angle (degrees)")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
-    fig.subplots_adjust(left=0.06, right=0.98, top=0.9, bottom=0.08, wspace=0.3, hspace=0.35)
+    fig.subplots_adjust(left=0.06, right=0.98, top=0.88, bottom=0.08, wspace=0.45, hspace=0.35)
     _save_png(fig, Canvas, path, force)
 
 
@@ -1127,19 +1154,21 @@ def cmd_compare(args) -> int:
         label = f"{len(q0):,} pairs of {os.path.basename(args.input)}"
         if len(q0) < src.n:
             label += f" (first {len(q0):,} of {src.n:,})"
+        shown, name = 0, f"{chunk.where(0)} of {os.path.basename(args.input)}"
     else:
         cases = _demo_cases()
         rnd0 = quatpose.random(200, seed=7)
         rnd1 = quatpose.random(200, seed=8)
         q0 = np.concatenate([np.stack([c[1] for c in cases]), rnd0])
         q1 = np.concatenate([np.stack([c[2] for c in cases]), rnd1])
-        label = "embedded data: the lecture's example, a general pair and 200 random pairs"
+        label = "embedded data: the lecture's example (pair 0), a general pair (pair 1) and 200 random pairs (2..201)"
+        # the general pair: in the lecture's example euler-lerp is slerp
+        shown, name = 1, "pair 1 (the general pair)"
     label += f", {args.steps} samples each"
     metrics = _method_metrics(q0, q1, args.steps, args.seq, args.backend)
     _out(f"Methods compared on {label} (max over pairs):")
     _print_metric_table(metrics)
-    shown = 0 if args.input else 1  # embedded: the general pair (in the lecture's example euler-lerp is slerp)
-    _draw_compare_png(args.png, args.force, metrics, label, (shown, q0[shown:shown + 1], q1[shown:shown + 1]),
+    _draw_compare_png(args.png, args.force, metrics, label, (name, q0[shown:shown + 1], q1[shown:shown + 1]),
                       args.steps, args.seq, args.backend)
     _out(f"Wrote {os.path.abspath(args.png)}")
     return 0
