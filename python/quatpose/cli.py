@@ -281,7 +281,7 @@ def build_parser() -> argparse.ArgumentParser:
             DEMO_EPILOG)
     p.add_argument("--small", action="store_true", help="10,000 pairs instead of 1,000,000 (also QUATPOSE_DEMO_SMALL=1)")
     p.add_argument("--backend", default="auto", metavar="B", help="backend for the benchmark (default auto)")
-    p.add_argument("--out", default=".", metavar="DIR", help="folder for the pictures (default: the current folder)")
+    p.add_argument("--out", default="", metavar="DIR", help="folder for the pictures (default: the current folder)")
     p.add_argument("--force", action="store_true", help="overwrite the pictures if they exist")
     p.set_defaults(func=cmd_demo)
 
