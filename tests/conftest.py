@@ -1,77 +1,10 @@
-"""Shared fixtures and skip helpers: the kernel backends × dtypes every conformance test runs on.
-
-A backend that cannot run here is skipped with the reason; under CI (``CI`` set
-in the environment) it fails instead, because CI installs everything the
-kernel backends need and a silent skip would hide a broken install.  GPU
-devices (``gpu=True``) are skipped everywhere when missing: CI has none.
-
-Every test file skips through these helpers (:func:`backend_or_skip` for a
-backend, a device or a backend's dtype; :func:`runnable_kernel_backends` where a
-test uses all the backends at once) instead of probing the registry itself.
-"""
+"""pytest fixtures: the kernel backends × dtypes every conformance test runs on (helpers in support.py)."""
 from __future__ import annotations
-
-import os
 
 import numpy as np
 import pytest
 
-import quatpose
-from quatpose import _backends as registry
-
-KERNEL_BACKENDS = ("warp", "opencl", "drjit")
-DTYPES = (np.float32, np.float64)
-REQUIRE_ALL = bool(os.environ.get("CI"))
-
-
-def _cannot_run(message: str, gpu: bool = False):
-    """Skip with ``message``, or fail under CI (unless the missing piece is a GPU)."""
-    if REQUIRE_ALL and not gpu:
-        pytest.fail(message)
-    pytest.skip(message)
-
-
-def supported_dtypes(name: str) -> list[np.dtype]:
-    """The dtypes (of float32, float64) that ``name`` (a backend that runs here) supports."""
-    module, device = registry.resolve(name, np.dtype(np.float32), 1)
-    return [np.dtype(d) for d in DTYPES if module.supports_dtype(device, np.dtype(d))]
-
-
-def backend_or_skip(name: str, dtype=None, *, gpu: bool = False) -> str:
-    """Return ``name`` if it runs here (with ``dtype``), else skip (or fail under CI) with the reason.
-
-    ``name`` is a backend (``"warp"``: its default device) or a backend with a
-    device (``"warp:cpu"``, ``"drjit:llvm"``, ``"warp:cuda:0"``); pass ``gpu=True``
-    for a GPU device, which is skipped when missing even under CI.  A dtype the
-    backend's device does not support is always skipped (a property of the device,
-    not a broken install).
-    """
-    if ":" in name:
-        try:
-            registry.resolve(name, np.dtype(np.float32), 1)
-        except ValueError as exc:
-            _cannot_run(str(exc), gpu)
-    else:
-        reasons = quatpose.backends_unavailable()
-        if name in reasons:
-            _cannot_run(f"backend {name!r} cannot run here: {reasons[name]}", gpu)
-    if dtype is not None and np.dtype(dtype) not in supported_dtypes(name):
-        module, device = registry.resolve(name, np.dtype(np.float32), 1)
-        pytest.skip(f"{module.describe(device)} does not support {np.dtype(dtype).name}")
-    return name
-
-
-def runnable_kernel_backends() -> list[str]:
-    """The kernel backends that run here, in KERNEL_BACKENDS order.
-
-    For tests that use every backend at once: outside CI the missing ones are
-    left out; under CI a missing one fails the test (with every reason).
-    """
-    reasons = quatpose.backends_unavailable()
-    missing = {b: reasons[b] for b in KERNEL_BACKENDS if b in reasons}
-    if missing and REQUIRE_ALL:
-        pytest.fail("; ".join(f"backend {b!r} cannot run here: {why}" for b, why in missing.items()))
-    return [b for b in KERNEL_BACKENDS if b not in missing]
+from support import ALL_BACKENDS, DTYPES, KERNEL_BACKENDS, backend_or_skip
 
 
 @pytest.fixture(params=[(b, d) for b in KERNEL_BACKENDS for d in DTYPES],
@@ -87,6 +20,6 @@ def kernel_backend(request) -> str:
     return backend_or_skip(request.param)
 
 
-@pytest.fixture(params=("numpy",) + KERNEL_BACKENDS)
+@pytest.fixture(params=ALL_BACKENDS)
 def any_backend(request) -> str:
     return backend_or_skip(request.param)

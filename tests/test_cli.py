@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import quatpose
-from conftest import backend_or_skip
+from support import backend_or_skip
 from quatpose import _backends as registry
 from quatpose import interpolation as ip
 from quatpose import io as qio

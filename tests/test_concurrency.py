@@ -24,7 +24,7 @@ import pytest
 
 import quatpose
 
-from conftest import backend_or_skip, runnable_kernel_backends, supported_dtypes
+from support import backend_or_skip, runnable_kernel_backends, supported_dtypes
 
 THREADS = 8
 CALLS_PER_THREAD = 20

@@ -136,41 +136,6 @@ def test_float64_matches_reference(llvm, op):
         assert err.max() <= TOL[np.dtype(np.float64)]
 
 
-@pytest.mark.parametrize("dtype", [np.float32, np.float64])
-def test_bad_input_reports_smallest_index(llvm, dtype):
-    """The in-kernel flag holds the smallest bad index; check=False gives NaN rows and no raise."""
-    module, device = llvm
-    q = ref.random(6000, dtype, seed=4)
-    q[5000] = np.nan
-    q[1300] = np.inf
-    q[301] = 0.0
-    q[10] = np.array([-1e-40, 2e-40, 0.0, -3e-40] if dtype == np.float32 else [1e-310, 0, -2e-310, 0])  # valid
-    for op in ("normalize", "inverse", "to_matrix", "to_euler", "to_axis_angle"):
-        args = (q, "xyz") if op == "to_euler" else (q,)
-        with pytest.raises(BadInput) as info:
-            getattr(module, op)(device, *args, check=True)
-        assert info.value.index == 301, op
-        out = getattr(module, op)(device, *args, check=False)
-        out = out[0] if isinstance(out, tuple) else out
-        assert np.isnan(out[[301, 1300, 5000]]).all(), op
-        assert not np.isnan(np.delete(out, [301, 1300, 5000], axis=0)).any(), op
-    q1 = ref.random(6000, dtype, seed=5)
-    q1[4000] = 0.0
-    t = np.full(6000, 0.3, dtype)
-    with pytest.raises(BadInput) as info:  # q0's first bad (301) comes before q1's (4000)
-        module.slerp(device, q, q1, t, check=True)
-    assert info.value.index == 301
-    with pytest.raises(BadInput) as info:  # the grid reports the pair index
-        module.slerp_grid(device, q1[3990:4010], q1[:20], t[:9], check=True)
-    assert info.value.index == 10
-    m = np.tile(np.eye(3, dtype=dtype), (3000, 1, 1))
-    m[2999] = np.diag([1, 1, -1])  # reflection
-    m[2100] = 1.1 * np.eye(3)  # not orthonormal
-    with pytest.raises(BadInput) as info:
-        module.from_matrix(device, m, 1e-4, check=True)
-    assert info.value.index == 2100
-
-
 def test_subnormal_inputs_survive_flush_to_zero(llvm):
     """Dr.Jit's worker threads flush subnormals (FTZ/DAZ); the exact integer prescale keeps them."""
     module, device = llvm
@@ -228,13 +193,3 @@ def test_chunked_launches(llvm, monkeypatch):
     with pytest.raises(BadInput) as info:
         module.slerp_grid(device, q[760:800], q[:40], t, check=True)
     assert info.value.index == 17
-
-
-def test_empty_batches(llvm):
-    module, device = llvm
-    e4 = np.empty((0, 4), np.float32)
-    assert module.slerp(device, e4, e4, np.empty(0, np.float32)).shape == (0, 4)
-    assert module.to_matrix(device, e4).shape == (0, 3, 3)
-    axis, angle = module.to_axis_angle(device, e4)
-    assert axis.shape == (0, 3) and angle.shape == (0,) and angle.dtype == np.float32
-    assert module.slerp_grid(device, e4, e4, np.zeros(5, np.float32)).shape == (0, 5, 4)

@@ -19,7 +19,7 @@ import quatpose
 from quatpose import _backends as registry
 from quatpose import _native
 
-from conftest import backend_or_skip, runnable_kernel_backends
+from support import backend_or_skip, runnable_kernel_backends
 
 
 @dataclass

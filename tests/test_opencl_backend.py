@@ -13,7 +13,7 @@ import pytest
 
 import pyopencl as cl  # a dependency of quatpose: missing means a broken install, not a skip
 
-from conftest import backend_or_skip
+from support import backend_or_skip
 from quatpose import reference as R
 from quatpose._backends import BackendUnavailable, BadInput
 from quatpose._backends import opencl as ob
@@ -177,35 +177,7 @@ def test_build_options(dev):
         assert "REAL=double" in dev.build_options(np.float64)
 
 
-# ------------------------------------------------------------------ bad input
-
-
-@pytest.mark.parametrize("n", [1, 17, 50_000])
-def test_bad_input_gives_smallest_index(dev, n):
-    for dt in _dtypes(dev):
-        q = _rand_q(n, dt, seed=n)
-        bad = sorted({i for i in (n - 1, (7 * n) // 10, n // 3, (7 * n) // 10 + 1) if i < n})
-        for i in bad[1:]:
-            q[i, 2] = np.nan if i % 2 else np.inf
-        q[bad[0]] = 0.0
-        with pytest.raises(BadInput) as info:
-            ob.normalize(dev, q, check=True)
-        assert info.value.index == bad[0]
-        with pytest.raises(BadInput) as info:
-            ob.slerp(dev, _rand_q(n, dt, seed=1), q, np.full(n, 0.25, dt), check=True)
-        assert info.value.index == bad[0]
-        out = ob.normalize(dev, q, check=False)  # unchecked: NaN rows, no exception
-        assert np.isnan(out[bad]).all()
-        assert not np.isnan(np.delete(out, bad, axis=0)).any()
-
-
-def test_bad_input_slerp_grid_reports_the_pair(dev):
-    q0 = _rand_q(40, np.float32)
-    q1 = _rand_q(40, np.float32, seed=1)
-    q1[[33, 21]] = np.nan
-    with pytest.raises(BadInput) as info:
-        ob.slerp_grid(dev, q0, q1, np.linspace(0, 1, 37).astype(np.float32), check=True)
-    assert info.value.index == 21
+# ------------------------------------------------------------------ bad input (smallest index: test_contract.py)
 
 
 def test_valid_input_never_raises(dev):

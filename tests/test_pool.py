@@ -12,7 +12,7 @@ import pytest
 import quatpose
 from quatpose._backends import _pool
 
-from conftest import backend_or_skip
+from support import backend_or_skip
 
 LARGE = (1 << 20, 4)  # 16 MiB of float32: above MIN_BYTES
 

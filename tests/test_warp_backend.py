@@ -4,8 +4,9 @@ What is checked here: importing quatpose does not start Warp, and opening the
 backend prints no banner; op calls never compile or reload the kernel module;
 float64 works (and follows the reference bit for bit where the docs say so);
 device strings are parsed and unknown devices refused with a reason; the
-bad-index flag gives the smallest bad index when several elements of several
-CPU blocks (and several chunks) are bad; the host chunking of huge batches;
+bad-index flags are per thread and the smallest bad index survives the host
+chunking of huge batches (the table-level contract every backend meets is
+tests/test_contract.py);
 large CPU batches split over threads give the one-launch results.
 """
 from __future__ import annotations
@@ -20,7 +21,7 @@ import pytest
 
 import warp as wp  # a dependency of quatpose: missing means a broken install, not a skip
 
-from conftest import backend_or_skip
+from support import backend_or_skip
 from quatpose import reference as ref
 from quatpose._backends import BackendUnavailable, BadInput
 from quatpose._backends import warp as W
@@ -163,81 +164,7 @@ def test_cuda_follows_the_reference(dtype):
 
 
 # ----------------------------------------------------------------------------------
-# bad-index flag
-
-BAD_ROWS = [4321, 1500, 2050, 1501]  # in CPU blocks 4, 1, 2, 1 (1024 elements each): the smallest is 1500
-N = 5000
-
-
-def _bad_quats(dtype):
-    q = _quats(N, dtype, 8)
-    q[BAD_ROWS[0]] = np.nan
-    q[BAD_ROWS[1]] = 0.0
-    q[BAD_ROWS[2]] = [np.inf, 0, 0, 1]
-    q[BAD_ROWS[3]] = [0, -np.inf, np.nan, 0]
-    return q
-
-
-def _cases(dtype):
-    """(op, args, check-free reference rows): every op with a flag, its bad elements at BAD_ROWS."""
-    q = _bad_quats(dtype)
-    good = _quats(N, dtype, 9)
-    v = np.ones((N, 3), dtype)
-    t = np.full(N, 0.25, dtype)
-    m = ref.to_matrix(None, good.astype(np.float64)).astype(dtype)
-    m[BAD_ROWS[0]] *= 1.1
-    m[BAD_ROWS[1]] = np.diag([1.0, 1.0, -1.0])
-    m[BAD_ROWS[2], 0, 0] = np.nan
-    m[BAD_ROWS[3]] = 0.0
-    axis = v.copy()
-    axis[BAD_ROWS[1]] = 0.0
-    axis[BAD_ROWS[2], 1] = np.inf
-    angle = np.full(N, 0.5, dtype)
-    angle[BAD_ROWS[0]] = np.nan
-    angle[BAD_ROWS[3]] = -np.inf
-    euler = np.full((N, 3), 0.3, dtype)
-    for k, r in enumerate(BAD_ROWS):
-        euler[r, k % 3] = np.nan if k % 2 else np.inf
-    return {
-        "normalize": (q,),
-        "inverse": (q,),
-        "rotate": (q, v),
-        "to_matrix": (q,),
-        "to_matrix4": (q, v),
-        "to_axis_angle": (q,),
-        "to_euler": (q, "YXY"),
-        "nlerp": (good, q, t),
-        "slerp": (q, good, t),
-        "from_matrix": (m, 1e-4),
-        "from_axis_angle": (axis, angle),
-        "from_euler": ("ZXY", euler),
-    }
-
-
-@pytest.mark.parametrize("dtype", DTYPES)
-@pytest.mark.parametrize("op", list(_cases(np.float64)))
-def test_bad_index_is_the_smallest_of_several(cpu, op, dtype):
-    args = _cases(dtype)[op]
-    with pytest.raises(BadInput) as info:
-        getattr(W, op)(cpu, *args, check=True)
-    assert info.value.index == min(BAD_ROWS)
-    out = getattr(W, op)(cpu, *args, check=False)  # no raise; NaN in every component of the bad rows
-    out = out[0] if isinstance(out, tuple) else out
-    rows = np.isnan(out.reshape(N, -1))
-    expected = np.zeros(N, bool)
-    expected[[BAD_ROWS[2]] if op == "from_matrix" else BAD_ROWS] = True  # from_matrix: only non-finite is NaN
-    assert np.array_equal(rows.all(axis=1), expected) and np.array_equal(rows.any(axis=1), expected)
-
-
-@pytest.mark.parametrize("dtype", DTYPES)
-def test_slerp_grid_reports_the_smallest_bad_pair(cpu, dtype):
-    q = _bad_quats(dtype)
-    t = np.linspace(0, 1, 5).astype(dtype)
-    with pytest.raises(BadInput) as info:
-        W.slerp_grid(cpu, _quats(N, dtype), q, t, check=True)
-    assert info.value.index == min(BAD_ROWS)
-    out = W.slerp_grid(cpu, _quats(N, dtype), q, t, check=False)
-    assert np.isnan(out[BAD_ROWS]).all() and not np.isnan(np.delete(out, BAD_ROWS, axis=0)).any()
+# bad-index flag (the smallest of several bad indices: tests/test_contract.py)
 
 
 def test_flags_are_per_thread(cpu):
@@ -268,7 +195,7 @@ def test_flags_are_per_thread(cpu):
 
 
 # ----------------------------------------------------------------------------------
-# host side: chunking, empty batches, read-only inputs
+# host side: chunking, read-only inputs (empty batches: tests/test_contract.py)
 
 
 def test_huge_batches_run_in_chunks(cpu, monkeypatch):
@@ -285,18 +212,6 @@ def test_huge_batches_run_in_chunks(cpu, monkeypatch):
     with pytest.raises(BadInput) as info:
         W.slerp(cpu, q0, q1, t, check=True)
     assert info.value.index == 1998
-
-
-@pytest.mark.parametrize("dtype", DTYPES)
-def test_empty_batches(cpu, dtype):
-    e = np.empty((0, 4), dtype)
-    assert W.normalize(cpu, e, check=True).shape == (0, 4)
-    assert W.to_matrix(cpu, e, check=True).shape == (0, 3, 3)
-    assert W.norm(cpu, e).shape == (0,)
-    axis, angle = W.to_axis_angle(cpu, e, check=True)
-    assert axis.shape == (0, 3) and angle.shape == (0,) and angle.dtype == dtype
-    assert W.slerp_grid(cpu, e, e, np.linspace(0, 1, 3).astype(dtype), check=True).shape == (0, 3, 4)
-    assert W.slerp_grid(cpu, _quats(2, dtype), _quats(2, dtype), np.empty(0, dtype), check=True).shape == (2, 0, 4)
 
 
 def test_read_only_inputs_are_used_in_place_and_left_alone(cpu):
