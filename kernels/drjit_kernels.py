@@ -1,4 +1,4 @@
-"""Dr.Jit traced kernels of quatpose: the math spec written once over a Float type.
+"""Dr.Jit traced kernels of quatpose: the formulas of docs/math.md written once over a Float type.
 
 Every function here takes and returns Dr.Jit arrays (structure of arrays: a
 quaternion is a tuple ``(x, y, z, w)`` of arrays, a vector ``(x, y, z)``, a
@@ -244,7 +244,7 @@ def normalize_robust(comps):
     nothing overflows or underflows.  Otherwise (|c| beyond ~1e15 or below ~1e-15 in
     float32, 1e150 / 1e-150 in float64, or a zero / non-finite c) the rare path
     normalizes the exactly prescaled c' = c s instead (``prescale``: it plays the role
-    of the spec's u = c / max|c| and handles subnormals and the checks).  The rare path
+    of docs/math.md's u = c / max|c| and handles subnormals and the checks).  The rare path
     is a ``dr.if_stmt``: on LLVM a real branch that a SIMD packet of valid, moderate
     inputs skips.  The values of bad elements are unspecified (use ``nan_where``).
     """
@@ -731,7 +731,7 @@ def slerp_weights(a, b, t):
 def _slerp_weights_trig(a, b, t):
     """(w0, w1) = (sin((1-t)φ)/sin φ, sin(tφ)/sin φ) for unit a, b in one hemisphere.
 
-    These are the spec's sinc-form weights (1-t) sinc((1-t)φ)/sinc φ and t sinc(tφ)/sinc φ,
+    These are the sinc-form weights of docs/math.md, (1-t) sinc((1-t)φ)/sinc φ and t sinc(tφ)/sinc φ,
     evaluated with one sincos instead of three sines and five divisions:
     with D = |a-b|² = 4 sin²(φ/2) and S = |a+b|² = 4 cos²(φ/2),
       φ = 2 atan2(√D, √S),  sin φ = √D √S / 2 (accurate for tiny φ: no cancellation;

@@ -31,12 +31,12 @@ Hemisphere decisions for float32 input take the sign of the inputs' own dot in
 float64 (exact products: the exact sign).  slerp interpolates in the input
 dtype.
 
-slerp math.  The spec's angle ``phi = 2 atan2(|p - r|, |p + r|)`` is
+slerp math (docs/math.md).  The angle ``phi = 2 atan2(|p - r|, |p + r|)`` is
 evaluated as ``4 atan(|p - r| / (sqrt(|p - r|² + |p + r|²) + |p + r|))``
 (half-angle identity; the argument lies in [0, tan(pi/8)]) and
 ``sinc(x) = sin(x)/x`` with a Cody-Waite reduction by pi, both by polynomials
 fitted per dtype (relative error before rounding: atan 3e-9 / 7e-18, sinc
-2e-8 / 4e-17).  The weights are the spec's sinc form with true divisions, so
+2e-8 / 4e-17).  The weights are the sinc form of docs/math.md with true divisions, so
 ``t = 0`` gives the weights (1, 0) and ``t = 1`` (0, 1) exactly; no library
 call, so the loop vectorizes.  The hemisphere test runs in float64 for
 float32 input (exact products): it is the sign of the exact dot product of
@@ -228,7 +228,7 @@ def _is_negative_dot(p: wp.vec4d, r: wp.vec4d):
 
 @wp.func
 def _hamilton(a: wp.vec4d, b: wp.vec4d):
-    """a ⊗ b (xyzw), term by term the formula of the math spec."""
+    """a ⊗ b (xyzw), term by term the formula of docs/math.md."""
     return wp.vec4d(
         a[3] * b[0] + a[0] * b[3] + a[1] * b[2] - a[2] * b[1],
         a[3] * b[1] - a[0] * b[2] + a[1] * b[3] + a[2] * b[0],
@@ -423,7 +423,7 @@ def _slerp_angle(p0: wp.Float, p1: wp.Float, p2: wp.Float, p3: wp.Float,
 
 @wp.func
 def _slerp_weight(t: wp.Float, phi: wp.Float, sinc_phi: wp.Float, inv_phi_sinc_phi: wp.Float):
-    """t sinc(t phi) / sinc(phi) (the spec's w1; w0 is this at 1 - t), any real t.
+    """t sinc(t phi) / sinc(phi) (w1 of docs/math.md; w0 is this at 1 - t), any real t.
 
     With t phi = k pi + r: for k = 0 it is (t P(r²)) / sinc(phi), P the sinc polynomial
     and r = t phi exactly, so t = 1 gives sinc(phi) / sinc(phi) = 1 exactly and t = 0

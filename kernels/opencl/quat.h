@@ -359,7 +359,7 @@ QP_INLINE qp_vec3 qp_nan_where3(intv bad, qp_vec3 v) {
  * *scaled gets u (q times a power of two: exact, and safe to multiply). */
 QP_INLINE qp_quat qp_unit_scaled(qp_quat q, intv *bad, qp_quat *scaled) {
 #if QP_DOUBLE
-    /* double: the spec's operations in NumPy's order, unfused, so that the result is
+    /* double: docs/math.md's operations in NumPy's order, unfused, so that the result is
      * bit-identical to quatpose.reference's float64 normalization */
 #pragma OPENCL FP_CONTRACT OFF
     realv m = qp_maxabs4(q);

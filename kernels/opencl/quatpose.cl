@@ -579,7 +579,7 @@ typedef struct {
 } qp_slerp_state;
 
 /* phase 1: squared norms (float: of the raw inputs, with the mask of lanes outside
- * [2^-100, 2^100], bad ones included, that need the max-abs scaling; double: the spec's
+ * [2^-100, 2^100], bad ones included, that need the max-abs scaling; double: docs/math.md's
  * division by max|q_i|, in the reference's order) */
 QP_INLINE void qp_slerp_begin(qp_slerp_state *s, qp_quat q0, qp_quat q1, realv t) {
     s->t = t;

@@ -144,7 +144,7 @@ def _unit(q: np.ndarray):
 
 
 def _hamilton(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product a ⊗ b of (..., 4) xyzw arrays (the formula of the math spec)."""
+    """Hamilton product a ⊗ b of (..., 4) xyzw arrays (docs/math.md)."""
     ax, ay, az, aw = (a[..., i] for i in range(4))
     bx, by, bz, bw = (b[..., i] for i in range(4))
     return np.stack(
@@ -308,11 +308,11 @@ def right_matrix(device, q):
 def rotate(device, q, v, check=False):
     """v' = q̂ v q̂* for the unit q̂ = (r, w) of q.
 
-    Mathematically v' = v + 2w (r × v) + 2 r × (r × v) (the math spec's form) =
+    Mathematically v' = v + 2w (r × v) + 2 r × (r × v) (docs/math.md) =
     (w² − r·r) v + 2 (r·v) r + 2w (r × v) = R(q̂) v.  The reference evaluates
     R(q̂) v with the matrix of :func:`to_matrix`: measured against an exact 80-bit
     evaluation (2e5 random + edge inputs) its relative error is <= 6.2e-16, against
-    1.2e-15 for the spec's form, which cancels (v − 2v) near 180°.
+    1.2e-15 for that cross-product form, which cancels (v − 2v) near 180°.
     Bad: zero or non-finite quaternion.
     """
     qhat, bad = _unit(_f64(q))
