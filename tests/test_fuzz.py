@@ -59,10 +59,12 @@ BAD_SEQUENCES = ["xYz", "xxy", "ab", "", "xyzx"]
 
 
 def _special(dtype) -> list[float]:
+    """Edge values, each rounded to ``dtype`` first: hypothesis refuses an element the array cannot hold exactly."""
     f = np.finfo(dtype)
-    return [0.0, -0.0, 1.0, -1.0, 0.5, float(f.smallest_subnormal), -float(f.smallest_subnormal),
-            float(f.smallest_normal), 1e-30, -1e-30, 1e30, -1e30, float(f.max), -float(f.max), np.nan, np.inf,
-            -np.inf, v.PARAMETER_LIMIT[np.dtype(dtype)], 3.0, -2.5]
+    values = [0.0, -0.0, 1.0, -1.0, 0.5, f.smallest_subnormal, -f.smallest_subnormal, f.smallest_normal,
+              1e-30, -1e-30, 1e30, -1e30, f.max, -f.max, np.nan, np.inf, -np.inf, v.PARAMETER_LIMIT[np.dtype(dtype)],
+              3.0, -2.5]
+    return [float(np.dtype(dtype).type(x)) for x in values]
 
 
 @st.composite
