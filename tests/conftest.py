@@ -8,6 +8,20 @@ devices (``gpu=True``) are skipped everywhere when missing: CI has none.
 Every test file skips through these helpers (:func:`backend_or_skip` for a
 backend, a device or a backend's dtype; :func:`runnable_kernel_backends` where a
 test uses all the backends at once) instead of probing the registry itself.
+
+The hypothesis profiles are registered here, once, before any test file is
+imported; they alone set how many examples each property test runs and whether
+the examples are random (a test's own ``@settings`` set only its deadline and
+health checks):
+
+* ``ci``: 50 examples from a fixed seed (``derandomize=True``), no example
+  database, so every CI run tries the same inputs; the default when ``CI`` is set;
+* ``dev``: 50 random examples, failures kept in ``.hypothesis/`` and replayed
+  first next time; the default elsewhere;
+* ``soak``: ``dev`` with 300 examples, for a long local run.
+
+Pick one with ``QUATPOSE_HYPOTHESIS_PROFILE=soak`` (or ``HYPOTHESIS_PROFILE``,
+or pytest's ``--hypothesis-profile=soak``); tests/README.md has the commands.
 """
 from __future__ import annotations
 
@@ -15,6 +29,7 @@ import os
 
 import numpy as np
 import pytest
+from hypothesis import settings
 
 import quatpose
 from quatpose import _backends as registry
@@ -22,6 +37,30 @@ from quatpose import _backends as registry
 KERNEL_BACKENDS = ("warp", "opencl", "drjit")
 DTYPES = (np.float32, np.float64)
 REQUIRE_ALL = bool(os.environ.get("CI"))
+
+_HYPOTHESIS_DEFAULTS = settings.get_profile("default")  # not whatever profile hypothesis loaded on import
+HYPOTHESIS_PROFILES = {
+    "ci": settings(_HYPOTHESIS_DEFAULTS, max_examples=50, derandomize=True, database=None, print_blob=True),
+    "dev": settings(_HYPOTHESIS_DEFAULTS, max_examples=50),
+    "soak": settings(_HYPOTHESIS_DEFAULTS, max_examples=300),
+}
+
+
+def hypothesis_profile(environ) -> str:
+    """The profile a run uses: QUATPOSE_HYPOTHESIS_PROFILE, else HYPOTHESIS_PROFILE, else ``ci`` under CI, else ``dev``."""
+    name = (environ.get("QUATPOSE_HYPOTHESIS_PROFILE") or environ.get("HYPOTHESIS_PROFILE")
+            or ("ci" if environ.get("CI") else "dev"))
+    if name not in HYPOTHESIS_PROFILES:
+        raise pytest.UsageError(f"Expected QUATPOSE_HYPOTHESIS_PROFILE (or HYPOTHESIS_PROFILE) to be one of "
+                                f"{', '.join(map(repr, HYPOTHESIS_PROFILES))}, got {name!r}.")
+    return name
+
+
+# Loaded here, on import, because test files build their @settings from the profile loaded when they are
+# imported; pytest's --hypothesis-profile is applied later (at configure) and so still wins.
+for _name, _profile in HYPOTHESIS_PROFILES.items():
+    settings.register_profile(_name, _profile)
+settings.load_profile(hypothesis_profile(os.environ))
 
 
 def _cannot_run(message: str, gpu: bool = False):

@@ -17,13 +17,15 @@ No other exception type, no crash (a segfault would kill the run), no hang
 (``faulthandler`` aborts a test stuck for 120 s).  Subnormal inputs are held
 to the same rules on every backend, Dr.Jit's flush-to-zero workers included.
 
-Example counts: ``EXAMPLES`` per (function, backend), 19 functions × 4
-backends (see the report at the end of a run with ``-s``).
+Example counts: the hypothesis profile's per (function, backend), 19
+functions × 4 backends (see the report at the end of a run with ``-s``): 50
+under ``ci`` (fixed seed, CI's default) and ``dev`` (random, the default
+elsewhere), 300 under ``soak`` (``QUATPOSE_HYPOTHESIS_PROFILE=soak``; the
+profiles are in conftest.py, the commands in tests/README.md).
 """
 from __future__ import annotations
 
 import faulthandler
-import os
 
 import numpy as np
 import pytest
@@ -35,11 +37,8 @@ import quatpose
 from quatpose import _backends as registry
 from quatpose import _validation as v
 
-EXAMPLES = int(os.environ.get("QUATPOSE_FUZZ_EXAMPLES", "50"))
-"""Examples per (function, backend); raise it for a soak run (300: about a minute on 2 cores)."""
-SETTINGS = settings(max_examples=EXAMPLES, deadline=None, database=None,
-                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
-                                           HealthCheck.function_scoped_fixture])
+SETTINGS = settings(deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
+                                                          HealthCheck.function_scoped_fixture])
 
 FUNCTIONS = ("multiply", "conjugate", "inverse", "norm", "normalize", "left_matrix", "right_matrix", "rotate",
              "to_matrix", "to_matrix4", "from_matrix", "from_frame", "from_axis_angle", "to_axis_angle",

@@ -36,7 +36,7 @@ ORTHO_TOL = 1e-5
 # must compute bad elements to NaN silently
 pytestmark = pytest.mark.filterwarnings("error::RuntimeWarning")
 
-PROPS = settings(max_examples=int(__import__("os").environ.get("QP_EXAMPLES", 40)), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+PROPS = settings(deadline=None, suppress_health_check=[HealthCheck.too_slow])  # examples: the profile's (conftest.py)
 
 
 # ----------------------------------------------------------------------------- helpers
