@@ -11,6 +11,7 @@ large CPU batches split over threads give the one-launch results.
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import threading
@@ -53,6 +54,57 @@ def test_import_quatpose_does_not_import_warp_and_open_prints_no_banner():
     assert run.returncode == 0, run.stderr
     assert "RESULT [0.5, 0.5, 0.5, 0.5]" in run.stdout
     assert "initialized" not in run.stdout and "Module" not in run.stdout, run.stdout
+
+
+def _quatpose(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "quatpose.cli", *args], capture_output=True, text=True, timeout=600,
+                          cwd=cwd)
+
+
+def test_backends_command_writes_nothing_to_stderr(tmp_path):
+    """Not even Warp's native "Could not find or load the NVIDIA CUDA driver" line on a host without CUDA."""
+    run = _quatpose("backends", cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    assert "  warp " in run.stdout
+    assert run.stderr == ""
+
+
+@pytest.mark.skipif(wp.is_cuda_available(), reason="this machine has a CUDA device")
+def test_a_cuda_run_on_a_cpu_host_is_refused_in_one_line(tmp_path):
+    q = np.array([[0, 0, 0, 1], [0, 0, 1, 0]], np.float32)
+    np.savez(tmp_path / "pairs.npz", q0=q, q1=q[::-1])
+    run = _quatpose("interpolate", "pairs.npz", "-o", "out.npz", "--backend", "warp:cuda:0", cwd=tmp_path)
+    assert run.returncode == 2, run.stderr
+    assert len(run.stderr.splitlines()) == 1, run.stderr
+    assert "warp:cuda:0" in run.stderr and "no CUDA device" in run.stderr
+    assert not (tmp_path / "out.npz").exists()
+
+
+@pytest.mark.skipif(wp.is_cuda_available(), reason="this machine has a CUDA device")
+def test_a_missing_cuda_device_is_listed_as_unavailable():
+    import quatpose
+
+    reasons = quatpose.backends_unavailable()
+    assert "warp" not in reasons  # it runs, on the CPU
+    assert re.search(r"no CUDA device.*use 'warp:cpu'", reasons["warp:cuda"]), reasons
+
+
+@pytest.mark.skipif(not wp.is_cuda_available(), reason="no CUDA device")
+def test_a_cuda_host_lists_no_missing_warp_device():
+    import quatpose
+
+    assert "warp:cuda" not in quatpose.backends_unavailable()
+
+
+def test_only_the_no_driver_notice_is_held_back(capfd):
+    capfd.readouterr()
+    with W._without_no_driver_notice():
+        os.write(2, b"Warp CUDA warning: Could not find or load the NVIDIA CUDA driver. GPU execution will not be "
+                    b"available.\n")
+        os.write(2, b"Warp CUDA error: Failed to get driver entry point 'cuInit' (CUDA error 34)\n")
+        os.write(2, b"no newline at the end")
+    assert capfd.readouterr().err == ("Warp CUDA error: Failed to get driver entry point 'cuInit' (CUDA error 34)\n"
+                                      "no newline at the end")
 
 
 def test_calls_never_reload_or_recompile_the_module(cpu, capfd):

@@ -541,6 +541,8 @@ def backends() -> dict[str, str]:
 def backends_unavailable() -> dict[str, str]:
     """Backends that cannot run here -> the reason and how to fix it.
 
-    Names as in :func:`backends`; quaternions everywhere are (x, y, z, w).
+    Names as in :func:`backends`, then the GPU devices (``"warp:cuda"``,
+    ``"drjit:cuda"``) of backends that run here on the CPU only, e.g. on a
+    host without an NVIDIA driver; quaternions everywhere are (x, y, z, w).
     """
     return _backends.unavailable()

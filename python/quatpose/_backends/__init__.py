@@ -16,7 +16,7 @@ import numpy as np
 
 from ._table import BackendUnavailable, BadInput
 
-__all__ = ["BackendUnavailable", "BadInput", "MODULES", "AUTO_MIN_BATCH", "AUTO_ORDER", "auto_order", "resolve", "available", "unavailable", "split"]
+__all__ = ["BackendUnavailable", "BadInput", "MODULES", "GPU_DEVICES", "AUTO_MIN_BATCH", "AUTO_ORDER", "auto_order", "resolve", "available", "unavailable", "split"]
 
 MODULES: dict[str, str] = {
     "numpy": "quatpose.reference",
@@ -25,6 +25,10 @@ MODULES: dict[str, str] = {
     "drjit": "quatpose._backends.drjit",
 }
 """Backend name -> module implementing the function table."""
+
+GPU_DEVICES: tuple[str, ...] = ("warp:cuda", "drjit:cuda")
+"""GPU devices of backends that also run on the CPU: where such a backend runs but its GPU device does not,
+:func:`unavailable` lists the device with the reason (Warp's own notice of a missing CUDA driver is not printed)."""
 
 INSTALL_HINT: dict[str, str] = {
     "warp": "pip install warp-lang",
@@ -132,11 +136,15 @@ def available() -> dict[str, str]:
 
 
 def unavailable() -> dict[str, str]:
-    """Backends that cannot run on their default device -> the reason and the fix."""
+    """Backends that cannot run on their default device, then the :data:`GPU_DEVICES` missing from backends
+    that run -> the reason and the fix."""
     reasons = {}
-    for name in MODULES:
+    for backend in (*MODULES, *GPU_DEVICES):
+        name, spec = split(backend)
+        if name in reasons:
+            continue  # the backend's own reason covers its devices
         try:
-            _open(name, None)
+            _open(name, spec)
         except BackendUnavailable as exc:
-            reasons[name] = str(exc)
+            reasons[backend] = str(exc)
     return reasons

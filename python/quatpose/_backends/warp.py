@@ -26,14 +26,20 @@ kernel releases the GIL, so the slices run in parallel (8M float32 slerps on
 
 Importing this module imports Warp but does not initialise it: that happens in
 :func:`open_device`, which runs ``wp.init()`` with Warp's log level raised to
-warnings (no banner; the level is restored afterwards) and loads the kernel
+warnings (no banner; the level is restored afterwards) and without the native
+library's "Could not find or load the NVIDIA CUDA driver" line on a host
+without CUDA (a missing GPU is reported by ``"warp:cuda"`` and
+``quatpose.backends_unavailable()``, not printed), and loads the kernel
 module on the device (compiled once, 5-10 s, then read from Warp's kernel
 cache), so no op call compiles or reloads anything.
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+import sys
+import tempfile
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -110,6 +116,38 @@ class _QuietWarp:
             wp.config.quiet = self.saved[1]
 
 
+NO_DRIVER_NOTICE = b"Could not find or load the NVIDIA CUDA driver"
+"""What Warp's native library prints (C ``fprintf`` to file descriptor 2, whatever ``wp.config`` says) from
+``wp.init()`` on a host without libcuda."""
+
+
+@contextlib.contextmanager
+def _without_no_driver_notice():
+    """Run the body with file descriptor 2 captured, then write back every line but :data:`NO_DRIVER_NOTICE`'s.
+
+    Only that line is held back: any other native message (a driver that is too old, a failed entry point)
+    and anything Python wrote to stderr meanwhile reaches stderr as it came, once the body is done.
+    """
+    sys.stderr.flush()
+    try:
+        saved = os.dup(2)
+    except OSError:  # no file descriptor 2 to write to: nothing to filter
+        yield
+        return
+    with tempfile.TemporaryFile() as captured:
+        os.dup2(captured.fileno(), 2)
+        try:
+            yield
+        finally:
+            sys.stderr.flush()
+            os.dup2(saved, 2)
+            os.close(saved)
+            captured.seek(0)
+            kept = b"".join(line for line in captured.read().splitlines(keepends=True) if NO_DRIVER_NOTICE not in line)
+            while kept:
+                kept = kept[os.write(2, kept):]
+
+
 def open_device(spec: str | None) -> WarpDevice:
     """``None``: Warp's preferred device (the first CUDA GPU, else the CPU); else ``"cpu"``, ``"cuda"``, ``"cuda:N"``."""
     if wp is None:
@@ -119,7 +157,7 @@ def open_device(spec: str | None) -> WarpDevice:
             f"unknown Warp device {spec!r}; use 'warp' (Warp's preferred device), 'warp:cpu', 'warp:cuda' or 'warp:cuda:N'"
         )
     try:
-        with _init_lock, _QuietWarp():
+        with _init_lock, _QuietWarp(), _without_no_driver_notice():
             wp.init()
     except Exception as exc:  # a broken install (missing native library, ...)
         raise BackendUnavailable(f"Warp failed to initialise ({exc}); reinstall it with: pip install --force-reinstall warp-lang") from None
