@@ -25,9 +25,9 @@ def test_the_environment_picks_the_profile():
 
 
 def test_this_run_uses_the_chosen_profile(pytestconfig):
-    chosen = pytestconfig.getoption("hypothesis_profile") or hypothesis_profile(os.environ)
-    assert settings.get_current_profile_name() == chosen
-    assert settings.default.max_examples == HYPOTHESIS_PROFILES[chosen].max_examples
+    chosen = HYPOTHESIS_PROFILES[pytestconfig.getoption("hypothesis_profile") or hypothesis_profile(os.environ)]
+    # (compared by value: pytest's --hypothesis-verbosity loads a renamed copy of the profile)
+    assert (settings.default.max_examples, settings.default.derandomize) == (chosen.max_examples, chosen.derandomize)
 
 
 def test_ci_profile_is_reproducible():
