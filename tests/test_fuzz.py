@@ -21,7 +21,7 @@ Example counts: the hypothesis profile's per (function, backend), 19
 functions × 4 backends (see the report at the end of a run with ``-s``): 50
 under ``ci`` (fixed seed, CI's default) and ``dev`` (random, the default
 elsewhere), 300 under ``soak`` (``QUATPOSE_HYPOTHESIS_PROFILE=soak``; the
-profiles are in conftest.py, the commands in tests/README.md).
+profiles are in support.py, the commands in tests/README.md).
 """
 from __future__ import annotations
 

@@ -1,4 +1,7 @@
-"""The hypothesis profiles of conftest.py: the environment picks one, and under CI every run draws the same examples."""
+"""The hypothesis profiles (support.py, loaded by conftest.py).
+
+The environment picks one, and under CI every run draws the same examples.
+"""
 from __future__ import annotations
 
 import os
@@ -9,7 +12,7 @@ from pathlib import Path
 import pytest
 from hypothesis import settings
 
-from conftest import HYPOTHESIS_PROFILES, hypothesis_profile
+from support import HYPOTHESIS_PROFILES, hypothesis_profile
 
 TESTS = Path(__file__).resolve().parent
 

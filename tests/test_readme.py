@@ -1,7 +1,7 @@
 """Every ```python block of README.md runs as written, each on its own in a fresh namespace.
 
 A block that names a backend (``backend="opencl"``) needs it: skipped where it
-cannot run, failed under CI, like every other test (conftest.py).  Tracebacks
+cannot run, failed under CI, like every other test (support.py).  Tracebacks
 point at the README's own line numbers.
 """
 from __future__ import annotations
@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import backend_or_skip
+from support import backend_or_skip
 
 README = Path(__file__).resolve().parent.parent / "README.md"
 
