@@ -8,6 +8,9 @@ devices (``gpu=True``) are skipped everywhere when missing: CI has none.
 Every test file skips through these helpers (:func:`backend_or_skip` for a
 backend, a device or a backend's dtype; :func:`runnable_kernel_backends` where a
 test uses all the backends at once) instead of probing the registry itself.
+
+The hypothesis profiles are defined here (:data:`HYPOTHESIS_PROFILES`,
+:func:`hypothesis_profile`) and loaded by conftest.py.
 """
 from __future__ import annotations
 
@@ -15,6 +18,7 @@ import os
 
 import numpy as np
 import pytest
+from hypothesis import settings
 
 import quatpose
 from quatpose import _backends as registry
@@ -23,6 +27,24 @@ KERNEL_BACKENDS = ("warp", "opencl", "drjit")
 ALL_BACKENDS = ("numpy",) + KERNEL_BACKENDS
 DTYPES = (np.float32, np.float64)
 REQUIRE_ALL = bool(os.environ.get("CI"))
+
+_HYPOTHESIS_DEFAULTS = settings.get_profile("default")  # not whatever profile hypothesis loaded on import
+HYPOTHESIS_PROFILES = {
+    "ci": settings(_HYPOTHESIS_DEFAULTS, max_examples=50, derandomize=True, database=None, print_blob=True),
+    "dev": settings(_HYPOTHESIS_DEFAULTS, max_examples=50),
+    "soak": settings(_HYPOTHESIS_DEFAULTS, max_examples=300),
+}
+"""Hypothesis profile name -> settings (conftest.py's docstring says what each is for)."""
+
+
+def hypothesis_profile(environ) -> str:
+    """The profile a run uses: QUATPOSE_HYPOTHESIS_PROFILE, else HYPOTHESIS_PROFILE, else ``ci`` under CI, else ``dev``."""
+    name = (environ.get("QUATPOSE_HYPOTHESIS_PROFILE") or environ.get("HYPOTHESIS_PROFILE")
+            or ("ci" if environ.get("CI") else "dev"))
+    if name not in HYPOTHESIS_PROFILES:
+        raise pytest.UsageError(f"Expected QUATPOSE_HYPOTHESIS_PROFILE (or HYPOTHESIS_PROFILE) to be one of "
+                                f"{', '.join(map(repr, HYPOTHESIS_PROFILES))}, got {name!r}.")
+    return name
 
 
 def _cannot_run(message: str, gpu: bool = False):
