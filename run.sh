@@ -3,6 +3,7 @@
 #   bash run.sh demo [ARGS]   the main job on embedded data (quatpose demo)
 #   bash run.sh test [ARGS]   the whole test suite (pytest)
 #   bash run.sh bench [ARGS]  the benchmark harness
+#   bash run.sh versions      what the tests run with (CI prints it before the tests)
 # Set-up: Debian's PoCL (the OpenCL driver for the CPU) and libLLVM (Dr.Jit's CPU backend) when
 # missing and we are root, then a virtual environment in .venv with the package and its test extras.
 set -euo pipefail
@@ -63,8 +64,8 @@ ensure_venv() {
 
 cmd="${1:-}"
 case "$cmd" in
-  demo | test | bench) shift ;;
-  *) echo "usage: bash run.sh demo|test|bench [ARGS...]" >&2; exit 2 ;;
+  demo | test | bench | versions) shift ;;
+  *) echo "usage: bash run.sh demo|test|bench|versions [ARGS...]" >&2; exit 2 ;;
 esac
 
 install_system_packages
@@ -74,4 +75,13 @@ case "$cmd" in
   demo) exec "$VENV/bin/quatpose" demo "$@" ;;
   test) exec "$VENV/bin/python" -m pytest "$@" ;;
   bench) exec "$VENV/bin/python" bench/run_bench.py "$@" ;;
+  versions)
+    uname -srm
+    "$VENV/bin/python" --version
+    "$VENV/bin/python" -m pip freeze --all
+    if command -v dpkg-query >/dev/null 2>&1; then
+      dpkg-query -W -f='${db:Status-Abbrev}${Package} ${Version}\n' '*pocl*' 'ocl-icd*' 'libllvm*' 2>/dev/null |
+        awk '$1 == "ii" { print $2, $3 }'
+    fi
+    ;;
 esac
