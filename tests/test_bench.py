@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import struct
 import subprocess
 import sys
@@ -85,18 +86,45 @@ def test_json_is_complete_and_sane(tiny_run):
         kernel = [r for r in records if r["runner"] == name and r["kind"] == "kernel" and r["op"] != "interpolate"
                   and r["role"] == "backend"]
         assert kernel and all(r["status"] == "ok" for r in kernel), [r["reason"] for r in kernel if r["status"] != "ok"]
-    # the issue's target table is filled in: a row measured (finite, positive) has a verdict, one not
-    # measured says so; whether a target is met is the benchmark's finding, not a test's
+    # the issue's target table is filled in at the run's largest size; the targets are defined at
+    # N = 8M, so a tiny run shows the values without a verdict
     targets = {t["what"]: t for t in result["targets"]}
     assert any(w.startswith("slerp pairwise, best backend") for w in targets)
     assert any(w.startswith("every backend against SciPy") for w in targets)
     for t in targets.values():
-        assert t["target"] and t["detail"] and t["pass"] in (True, False, None), t
-        assert (t["measured"] is None) == (t["pass"] is None), t
+        assert t["target"] and t["detail"] and t["pass"] is None and t["size"] == 1000, t
+        assert t["verdict"] == ("not measured" if t["measured"] is None else "not evaluated at this size"), t
         assert t["measured"] is None or _finite_positive(t["measured"]), t
         assert t["kernel_only"] is None or _finite_positive(t["kernel_only"]), t
     for what in ("slerp pairwise, best backend", "slerp grid N×M (M = 8)"):  # the NumPy reference always runs
         assert targets[what]["measured"] is not None, targets[what]
+
+
+def test_targets_get_a_verdict_only_at_the_size_they_are_defined_at(tiny_run):
+    """The tiny run's records relabelled as N = 8M: the same values now pass or fail (which one is the
+    benchmark's finding, not a test's), and the report says so where the tiny run said "not evaluated"."""
+    out, proc = tiny_run
+    assert "FAIL" not in proc.stderr and "  not evaluated at this size  slerp pairwise, best backend: " in proc.stderr
+    result = json.loads((out / "ci.json").read_text())
+    at_tiny = {t["what"]: t for t in result["targets"]}
+    for r in result["records"]:
+        if not r["overhead"]:
+            r["size"] = bench.TARGET_SIZE
+    result["config"]["target_size"] = bench.TARGET_SIZE
+    result["targets"] = bench.targets(result)
+    assert [t["what"] for t in result["targets"]] == list(at_tiny)
+    for t in result["targets"]:
+        assert t["measured"] == at_tiny[t["what"]]["measured"], t
+        if t["measured"] is None:
+            assert t["verdict"] == "not measured" and t["pass"] is None, t
+        else:
+            assert t["verdict"] == ("pass" if t["pass"] else "fail") and t["pass"] in (True, False), t
+    md = bench.markdown(result)
+    assert "not evaluated" not in md and "no verdict" not in md
+    assert f"## Targets (N = {bench.TARGET_SIZE:,}, float32, end-to-end (kernel-only alongside))" in md
+    for t in result["targets"]:
+        cell = f"**{t['verdict']}**" if t["pass"] is not None else t["verdict"]
+        assert f"| {cell} | {t['detail']} |" in md, t
 
 
 def test_rooflines_and_fractions_follow_the_stated_convention(tiny_run):
@@ -142,11 +170,12 @@ def test_markdown_has_the_tables(tiny_run):
     assert "| slerp pairwise, best backend | ≥ 0.8 of roofline |" in md
     assert "STREAM" in md
     lines = md.splitlines()
+    assert "## Targets (N = 1,000, float32, end-to-end (kernel-only alongside); the targets are defined at " \
+           "N = 8,000,000, so no verdict at this size)" in md
     for t in result["targets"]:  # one row per target, with its verdict
         row = [line for line in lines if line.startswith(f"| {t['what']} | {t['target']} |")]
         assert len(row) == 1, t["what"]
-        verdict = "–" if t["pass"] is None else ("**pass**" if t["pass"] else "**fail**")
-        assert row[0].endswith(f"| {verdict} | {t['detail']} |"), row[0]
+        assert row[0].endswith(f"| {t['verdict']} | {t['detail']} |"), row[0]
     table = lines[lines.index("## All ops at N = 1,000, float32"):]
     for title in {r["title"] for r in result["records"] if r["size"] == 1000}:  # a row per op in the size table
         assert any(line.startswith(f"| {title} |") for line in table), title
@@ -165,6 +194,42 @@ def test_byte_counts_follow_stream():
     assert bench.byte_counts("multiply", 10, 1, 8) == (10, 960, 320)
     elements, total, written = bench.byte_counts("slerp_grid", 5, 8, 4)
     assert (elements, written, total) == (40, 640, 640 + (5 * 8 + 8) * 4)
+
+
+def test_results_go_to_the_current_folder_or_out_never_the_checkout(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    parse = cli.build_parser().parse_args
+    assert bench.make_config(parse(["bench", "--tiny"])).out == tmp_path
+    assert bench.make_config(parse(["bench", "--tiny", "--out", "sub"])).out == Path("sub")
+    # the checkout's own script is the one told to write into bench/results
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--help"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert str(ROOT / "bench" / "results") in " ".join(proc.stdout.split())
+
+
+@pytest.mark.parametrize("entry", ["quatpose", "script"])
+def test_existing_results_are_kept_without_force(tmp_path, monkeypatch, capsys, entry):
+    """Refused before anything is measured, with one line naming the file; nothing else is written."""
+    (tmp_path / "ci.md").write_text("precious")
+    monkeypatch.setattr(bench, "measure", lambda *a, **k: pytest.fail("measured before refusing"))
+    argv = ["--tiny", "--backends", "numpy", "--no-peers", "--out", str(tmp_path), "--name", "ci", "--quiet"]
+    rc = cli.main(["bench", *argv]) if entry == "quatpose" else bench.main(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1, err
+    prog = "quatpose" if entry == "quatpose" else "run_bench.py"
+    assert err[0] == f"{prog}: error: output exists: {tmp_path / 'ci.md'} (use --force to overwrite)"
+    assert os.listdir(tmp_path) == ["ci.md"] and (tmp_path / "ci.md").read_text() == "precious"
+
+
+def test_force_replaces_the_results(tmp_path, capsys):
+    for name in ("ci.json", "ci.md"):
+        (tmp_path / name).write_text("old")
+    rc = cli.main(["bench", "--tiny", "--backends", "numpy", "--no-peers", "--ops", "slerp", "--dtypes", "float32",
+                   "--no-plot", "--out", str(tmp_path), "--name", "ci", "--quiet", "--force"])
+    assert rc == 0, capsys.readouterr().err
+    assert sorted(os.listdir(tmp_path)) == ["ci.json", "ci.md"]  # no temporary file left behind
+    assert json.loads((tmp_path / "ci.json").read_text())["name"] == "ci"
+    assert (tmp_path / "ci.md").read_text().startswith("# quatpose benchmark: ci")
 
 
 def test_cli_forwards_to_the_harness():
