@@ -14,6 +14,7 @@ The hypothesis profiles are defined here (:data:`HYPOTHESIS_PROFILES`,
 """
 from __future__ import annotations
 
+import importlib
 import os
 
 import numpy as np
@@ -95,3 +96,11 @@ def runnable_kernel_backends() -> list[str]:
     if missing and REQUIRE_ALL:
         pytest.fail("; ".join(f"backend {b!r} cannot run here: {why}" for b, why in missing.items()))
     return [b for b in KERNEL_BACKENDS if b not in missing]
+
+
+def optional_module(name: str):
+    """``import name`` for a module of an optional extra the test extra installs (dask, zarr): skipped when it is
+    missing, except under CI, where that is a broken install and the import error fails the test module."""
+    if REQUIRE_ALL:
+        return importlib.import_module(name)
+    return pytest.importorskip(name)

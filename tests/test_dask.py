@@ -12,9 +12,9 @@ import quatpose as qp
 from quatpose import reference
 from quatpose.interpolation import Trajectory, interpolate, orthonormality_error
 
-from conftest import backend_or_skip
+from support import backend_or_skip, optional_module
 
-da = pytest.importorskip("dask.array")
+da = optional_module("dask.array")
 
 
 def chunked(a, chunks):

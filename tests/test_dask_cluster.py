@@ -13,11 +13,11 @@ import quatpose as qp
 from quatpose import scale, zarr_io
 from quatpose.interpolation import interpolate
 
-from conftest import backend_or_skip
+from support import backend_or_skip, optional_module
 
-da = pytest.importorskip("dask.array")
-distributed = pytest.importorskip("distributed")
-zarr = pytest.importorskip("zarr")
+da = optional_module("dask.array")
+distributed = optional_module("distributed")
+zarr = optional_module("zarr")
 
 RECORDER = "quatpose-test-recorder"
 

@@ -1,4 +1,4 @@
-"""Zarr stores (quatpose.zarr_io) and the store job (quatpose.scale.interpolate_store) on Dask's local threads."""
+"""Zarr stores (quatpose.zarr_io) and the store jobs (quatpose.scale) on Dask's local threads."""
 from __future__ import annotations
 
 import numpy as np
@@ -9,8 +9,10 @@ from quatpose import scale, zarr_io
 from quatpose.interpolation import interpolate
 from quatpose.io import InputError
 
-zarr = pytest.importorskip("zarr")
-da = pytest.importorskip("dask.array")
+from support import optional_module
+
+zarr = optional_module("zarr")
+da = optional_module("dask.array")
 
 
 def write_store(path, chunks=7, **arrays):

@@ -1,8 +1,10 @@
 """Dask arrays in, Dask arrays out: the public functions, lazily, one backend call per block.
 
 The public ops (through ``_api._with_conventions``) and
-:func:`quatpose.interpolation.interpolate` are wrapped by :func:`accepting`.
-Without a ``dask.array.Array`` among the arguments the wrapper calls the
+:func:`quatpose.interpolation.interpolate` are wrapped by :func:`accepting`,
+the sampling methods of :class:`~quatpose.interpolation.Trajectory` by
+:func:`sampling`, and ``Trajectory(...)`` of Dask keyframes is a
+:func:`trajectory_class`.  Without a ``dask.array.Array`` among the arguments the wrapper calls the
 function at once (a type check per argument; dask is never imported for
 NumPy or native input).  With one it builds a graph instead, and computes
 nothing:
@@ -203,7 +205,7 @@ class _Graph:
         """The results (trailing shapes ``outputs``) of ``call`` over the blocks, as Dask arrays."""
         da = _dask_array()
         from dask.array.core import unify_chunks
-        from dask.layers import ArrayValuesDep
+        from dask.layers import ArrayValuesDep  # per-block values, as map_blocks passes its block_info
 
         chunkss, arrays = unify_chunks(*itertools.chain.from_iterable(
             (self.arrays[n], self.indices[n]) for n in self.arrays))
@@ -217,8 +219,8 @@ class _Graph:
             _call_block, batch_ind, ArrayValuesDep(chunks, places), batch_ind,
             *itertools.chain.from_iterable(zip(arrays, self.indices.values())),
             *itertools.chain.from_iterable((c, None) for c in self.constants.values()),
-            call=call, names=tuple(self.arrays) + tuple(self.constants), literals=self.literals, members=members, relocation=relocation,
-            token=f"quatpose-{token}", new_axes={d: self.batch[d] for d in range(nb) if d not in chunkss},
+            call=call, names=tuple(self.arrays) + tuple(self.constants), literals=self.literals, members=members,
+            relocation=relocation, token=f"quatpose-{token}", new_axes={d: self.batch[d] for d in range(nb) if d not in chunkss},
             concatenate=False, align_arrays=False, meta=np.empty((0,) * nb, dtype))
         return [tmp.map_blocks(operator.getitem, i, new_axis=list(range(nb, nb + len(trailing))) or None,
                                chunks=chunks + tuple((s,) for s in trailing), token=f"quatpose-{token}-{i}",
@@ -257,30 +259,20 @@ class _Op:
     outputs: tuple[tuple[int, ...], ...] = ((4,),)
 
 
-_Q = (("q", (4,)),)
-_PAIR = (("q0", (4,)), ("q1", (4,)))
-OPS: dict[str, _Op] = {
-    "multiply": _Op((("a", (4,)), ("b", (4,)))),
-    "conjugate": _Op(_Q),
-    "inverse": _Op(_Q),
-    "norm": _Op(_Q, outputs=((),)),
-    "normalize": _Op(_Q),
-    "left_matrix": _Op(_Q, outputs=((4, 4),)),
-    "right_matrix": _Op(_Q, outputs=((4, 4),)),
-    "rotate": _Op((("q", (4,)), ("vectors", (3,))), outputs=((3,),)),
-    "to_matrix": _Op(_Q, outputs=((3, 3),)),
-    "to_matrix4": _Op((("q", (4,)), ("translation", (3,))), outputs=((4, 4),)),
-    "from_matrix": _Op((("matrix", (3, 3)),)),  # or (4, 4), by the argument's shape
-    "from_frame": _Op((("x_axis", (3,)), ("y_axis", (3,)), ("z_axis", (3,)))),
-    "from_frames": _Op((("frames", (3, 3)),)),
-    "from_axis_angle": _Op((("axis", (3,)),), params=("angle",)),
-    "to_axis_angle": _Op(_Q, outputs=((3,), ())),
-    "from_euler": _Op((("angles", (3,)),)),
-    "to_euler": _Op(_Q, outputs=((3,),)),
-    "nlerp": _Op(_PAIR, params=("t",)),
-    "slerp": _Op(_PAIR, params=("t",)),
-}
-"""The public ops that take Dask arrays (by function name); a (..., 4) or (..., 3) batch of any shape."""
+def _public_ops() -> dict[str, _Op]:
+    """The public functions that take Dask arrays: the op spec's (``quatpose.ops``; slerp's grid is slerp's
+    shape case), and from_frame, from_frames, which build frames for from_matrix."""
+    from . import ops
+
+    table = {name: _Op(tuple((a.name, a.trailing) for a in op.arrays if not a.parameter),
+                       tuple(a.name for a in op.arrays if a.parameter), op.outputs)
+             for name, op in ops.OPS.items() if not op.grid}
+    axes = (("x_axis", (3,)), ("y_axis", (3,)), ("z_axis", (3,)))
+    return {**table, "from_frame": _Op(axes), "from_frames": _Op((("frames", (3, 3)),))}
+
+
+OPS: dict[str, _Op] = _public_ops()
+"""The public ops that take Dask arrays, by function name (from_matrix also takes (..., 4, 4) by its shape)."""
 
 
 def _check_literals(arguments: dict[str, Any]) -> None:
