@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import signal
+import time
 
 import numpy as np
 import pytest
@@ -130,6 +131,31 @@ def test_a_store_job_holds_a_few_blocks_per_worker(cluster, reports, store, tmp_
     ran = reports()
     assert sum(len(blocks) for blocks, _ in ran.values()) >= 60_000 // 2500
     assert max(peak for _, peak in ran.values()) <= 4 * block_bytes
+
+
+def test_a_bad_pair_fails_a_cluster_job_with_its_index_and_no_store(cluster, tmp_path):
+    src = pairs(30_000, seed=9)
+    src["q1"][7777] = np.inf
+    with pytest.raises(ValueError, match=r"`q1` is non-finite \(NaN or inf\) at index 7777: "):
+        scale.interpolate_store(src, tmp_path / "out.zarr", steps=8, chunk=1000, backend="numpy", client=cluster)
+    assert list(tmp_path.iterdir()) == []  # the blocks in flight were written before the temporary store went
+
+
+def _finish_late(marker):
+    time.sleep(1.0)
+    with open(marker, "w"):
+        pass
+
+
+def test_a_cancelled_job_is_drained_before_its_store_goes(cluster, tmp_path):
+    marker = tmp_path / "written"
+    future = cluster.submit(_finish_late, os.fspath(marker), pure=False)
+    while not any(cluster.processing().values()):
+        time.sleep(0.01)
+    time.sleep(0.2)  # it is running on a worker
+    cluster.cancel([future])
+    scale._drain(cluster, {future.key})
+    assert marker.exists()  # the cancelled task ran to its end before _drain returned
 
 
 def _kill_worker_once(block, marker, block_id=None):

@@ -106,6 +106,11 @@ def test_interpolate_store_writes_the_cli_layout(tmp_path):
     np.testing.assert_array_equal(out["p"][...], want.p)
     np.testing.assert_array_equal(out["R"][...], want.to_matrix(backend="numpy"))
     np.testing.assert_array_equal(out["t"][...], want.t)
+    assert out["q"].compressors  # compressed by default, raw on request
+    scale.interpolate_store(path, tmp_path / "raw.zarr", steps=5, scalar_first=True, compress=False, backend="numpy")
+    raw = zarr.open_group(tmp_path / "raw.zarr", mode="r")["q"]
+    assert not raw.compressors
+    np.testing.assert_array_equal(raw[...], out["q"][...].astype(np.float32))
 
 
 def test_a_bad_pair_fails_the_job_with_its_index_and_leaves_the_output_as_it_was(tmp_path):

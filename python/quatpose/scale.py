@@ -16,7 +16,9 @@ for multi-node clusters.
 """
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
+import itertools
 import os
 import time
 from dataclasses import dataclass
@@ -92,7 +94,8 @@ def _sources(source: Any, scalar_first: bool) -> tuple[str, dict[str, Any], np.d
 
 def interpolate_store(source: Any, output: Any, *, steps: int | None = None, t: Any = None, method: str = "slerp",
                       seq: str = "xyz", dtype: Any = None, matrices: bool = False, scalar_first: bool = False,
-                      backend: str = "auto", chunk: int | None = None, force: bool = False, client: Any = None) -> Job:
+                      backend: str = "auto", chunk: int | None = None, force: bool = False, compress: bool = True,
+                      client: Any = None) -> Job:
     """Interpolate the pose pairs of ``source`` into the zarr store ``output``; what ``quatpose interpolate`` does.
 
     ``source`` is a pair store (:func:`quatpose.zarr_io.open_pairs`, read
@@ -100,7 +103,8 @@ def interpolate_store(source: Any, output: Any, *, steps: int | None = None, t: 
     "p1"]}`` (or ``frames0``, ``frames1``) of NumPy or Dask arrays, scalar last.  ``output`` gets ``t`` (M,), ``q`` (N, M, 4) ((w, x, y, z) with
     ``scalar_first``), ``p`` (N, M, 3) with positions and ``R`` (N, M, 3, 3)
     with ``matrices``, in ``dtype`` (default: the input's), in blocks of
-    ``chunk`` pairs (default: about :data:`BLOCK_POSES` poses); ``steps``, ``t``,
+    ``chunk`` pairs (default: about :data:`BLOCK_POSES` poses), compressed
+    unless ``compress=False`` (:data:`quatpose.zarr_io.COMPRESSOR`); ``steps``, ``t``,
     ``method``, ``seq`` and ``backend`` as for
     :func:`quatpose.interpolation.interpolate`.  Computed on ``client`` (a
     ``distributed.Client``, see :func:`client`), else on Dask's default
@@ -123,25 +127,52 @@ def interpolate_store(source: Any, output: Any, *, steps: int | None = None, t: 
     poses = interpolate(r0, r1, steps, t=t, frames=kind == "frames", method=method, seq=seq, backend=backend,
                         **arrays)
     members = {"t": poses.t, "q": poses.q, "p": poses.p, "R": poses.to_matrix(backend=backend) if matrices else None}
-    written = _write(members, output, scalar_first, force, inputs, client)
+    written = _write(members, output, scalar_first, force, compress, inputs, client)
     return Job(os.fspath(output), int(r0.shape[0]), int(poses.t.shape[-1]), dtype, written,
                time.perf_counter() - started)
 
 
-def _write(members: dict[str, Any], output: Any, scalar_first: bool, force: bool, inputs: list[str],
-           client: Any) -> tuple[str, ...]:
-    """Compute the Dask arrays ``members`` (None: not written) into the new store ``output``, block by block."""
+def _write(members: dict[str, Any], output: Any, scalar_first: bool, force: bool, compress: bool,
+           inputs: list[str], client: Any) -> tuple[str, ...]:
+    """Compute the Dask arrays ``members`` (None: not written) into the new store ``output``, block by block.
+
+    When a block fails, the blocks being written elsewhere finish before the
+    temporary store is removed (they would otherwise make its folders again).
+    """
     import dask
     import dask.array as da
 
     members = {key: a for key, a in members.items() if a is not None}
     if scalar_first:
         members["q"] = members["q"][..., [3, 0, 1, 2]]
-    with zarr_io.output_store(output, force=force, inputs=inputs) as store:
+    with zarr_io.output_store(output, force=force, inputs=inputs, compress=compress) as store:
         targets = [store.array(key, a.shape, tuple(c[0] for c in a.chunks), a.dtype) for key, a in members.items()]
         writes = da.store(list(members.values()), targets, lock=False, compute=False)  # each block: None
-        dask.compute(writes, **({} if client is None else {"scheduler": client}))
+        if client is None:
+            pool = concurrent.futures.ThreadPoolExecutor(os.cpu_count() or 1)
+            try:
+                dask.compute(writes, scheduler="threads", pool=pool)
+            finally:
+                pool.shutdown(wait=True, cancel_futures=True)
+        else:
+            futures = client.compute(writes)
+            try:
+                client.gather(futures)
+            except BaseException:
+                client.cancel(futures)
+                _drain(client, {key for w in writes for key in dask.core.flatten(w.__dask_keys__())})
+                raise
     return tuple(members)
+
+
+def _drain(client: Any, keys: set, timeout: float = 120.0) -> None:
+    """Wait until no worker is still running one of ``keys`` (cancelled tasks run to their end)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        running = client.run(lambda dask_worker: [ts.key for ts in dask_worker.state.executing])
+        if not keys.intersection(itertools.chain.from_iterable(running.values())):
+            return
+        time.sleep(0.1)
 
 
 def _keyframe_sources(source: Any, scalar_first: bool) -> tuple[dict[str, Any], np.dtype, list[str]]:
@@ -159,7 +190,7 @@ def _keyframe_sources(source: Any, scalar_first: bool) -> tuple[dict[str, Any], 
 def trajectory_store(source: Any, output: Any, *, times: Any = None, steps: int | None = None, method: str = "slerp",
                      positions: str = "linear", dtype: Any = None, matrices: bool = False,
                      angular_velocity: bool = False, scalar_first: bool = False, backend: str = "auto",
-                     chunk: int | None = None, force: bool = False, client: Any = None) -> Job:
+                     chunk: int | None = None, force: bool = False, compress: bool = True, client: Any = None) -> Job:
     """Sample the keyframe trajectories of ``source`` into the zarr store ``output``; what ``quatpose trajectory``
     does.
 
@@ -200,5 +231,5 @@ def trajectory_store(source: Any, output: Any, *, times: Any = None, steps: int 
     poses = traj(samples)
     members = {"t": poses.t, "q": poses.q, "p": poses.p, "R": poses.to_matrix(backend=backend) if matrices else None,
                "omega": traj.angular_velocity(samples) if angular_velocity else None}
-    written = _write(members, output, scalar_first, force, inputs, client)
+    written = _write(members, output, scalar_first, force, compress, inputs, client)
     return Job(os.fspath(output), traj.batch, m, dtype, written, time.perf_counter() - started)

@@ -258,9 +258,9 @@ def _compressor():
     return BloscCodec(cname="lz4", clevel=1, shuffle="bitshuffle")
 
 
-COMPRESSOR = "Blosc lz4 (level 5) with bit shuffle"
-"""How output stores are compressed: about 0.83 of the raw size for float32 poses, and faster to write than
-the raw bytes (measured on 32,768 × 32 poses with positions)."""
+COMPRESSOR = "Blosc lz4 (level 1) with bit shuffle"
+"""How output stores are compressed: about 0.83 of the raw size for float32 poses.  It costs CPU: a
+51M-pose store job on one thread here took 16-18 s compressed, 9-13 s with ``compress=False``."""
 
 
 def check_store_path(path: Any, *, force: bool = False, inputs: Sequence[Any] = ()) -> str:
@@ -283,18 +283,19 @@ def check_store_path(path: Any, *, force: bool = False, inputs: Sequence[Any] = 
 class StoreWriter:
     """The arrays of an output store being written (in its temporary folder)."""
 
-    def __init__(self, group):
-        self.group = group
+    def __init__(self, group, compress: bool = True):
+        self.group, self.compress = group, compress
 
     def array(self, key: str, shape: tuple[int, ...], chunks: tuple[int, ...], dtype: Any):
-        """A new compressed array ``key``; chunks are clipped to the shape (at least 1)."""
+        """A new array ``key`` (compressed unless the store is not); chunks are clipped to the shape (at least 1)."""
         chunks = tuple(max(1, min(c, s)) for c, s in zip(chunks, shape))
         return self.group.create_array(key, shape=shape, chunks=chunks, dtype=np.dtype(dtype),
-                                       compressors=[_compressor()])
+                                       compressors=[_compressor()] if self.compress else None)
 
 
 @contextlib.contextmanager
-def output_store(path: Any, *, force: bool = False, inputs: Sequence[Any] = ()) -> Iterator[StoreWriter]:
+def output_store(path: Any, *, force: bool = False, inputs: Sequence[Any] = (),
+                 compress: bool = True) -> Iterator[StoreWriter]:
     """A :class:`StoreWriter` on a temporary store beside ``path``, renamed over ``path`` when the block ends.
 
     On any exception (KeyboardInterrupt too) the temporary store is removed and
@@ -309,7 +310,7 @@ def output_store(path: Any, *, force: bool = False, inputs: Sequence[Any] = ()) 
     except OSError as exc:
         raise qio.InputError(f"cannot create a store in {folder}: {exc.strerror or exc}") from None
     try:
-        yield StoreWriter(_zarr().open_group(tmp, mode="w"))
+        yield StoreWriter(_zarr().open_group(tmp, mode="w"), compress)
         old = None
         if os.path.lexists(path):
             if not force:
