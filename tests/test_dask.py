@@ -184,6 +184,8 @@ ERRORS = {
                            (frames_of(Q), bad_rows(frames_of(Q2), (50, 1, 1), 2.0)), ((16, 3, 3), (16, 3, 3))),
     "interpolate-times": (lambda a, b, t: interpolate(a, b, t=t).q, (Q, Q2, bad_rows(T9, 5, np.nan)),
                           ((16, 4), (16, 4), (4,))),
+    "interpolate-times-t": (lambda a, b, t: interpolate(a, b, t=t).t, (Q, Q2, bad_rows(T9, 5, np.nan)),
+                            ((16, 4), (16, 4), (4,))),
     "interpolate-frame-lerp": (lambda a, b: interpolate(a, b, 3, frames=True, method="frame-lerp").q,
                                (frames_of(Q), bad_rows(frames_of(Q2), 50, np.nan)), ((16, 3, 3), (16, 3, 3))),
 }

@@ -173,3 +173,8 @@ def test_stores_iterate_in_chunks_like_the_npz_sources(tmp_path):
     single = zarr_io.open_keyframes(write_store(tmp_path / "one.zarr", times=per_row[0], q=keys[0]))
     ((start, times, rot, pos),) = single.chunks(10)
     assert start == 0 and rot.shape == (1, 3, 4) and pos is None and times.dtype == np.float64
+
+
+def test_a_missing_extra_says_how_to_install_it():
+    with pytest.raises(ImportError, match=r"pip install 'quatpose\[dask\]'"):
+        zarr_io.extra("quatpose_no_such_module")

@@ -386,16 +386,18 @@ def _build_interpolate(call: Callable, arguments: dict[str, Any]):
 
 def _times_like(times: Any, of_block: Callable, dtype: np.dtype) -> Any:
     """The sample times as the NumPy path returns them: ``of_block`` (the real function on a stand-in of one pose
-    pair or one trajectory, O(M) work) over the blocks of ``times``."""
-    out = of_block(np.zeros(1), dtype)
-    return times.map_blocks(of_block, dtype, dtype=out.dtype, meta=np.empty((0,) * times.ndim, out.dtype))
+    pair or one trajectory, O(M) work) over the blocks of ``times``, its errors indexed in the whole array."""
+    graph = _Graph(tuple(times.shape), literals={"dtype": dtype})
+    graph.add("times", times, tuple(range(times.ndim)), 0)
+    out = of_block(times=np.zeros((1,) * times.ndim), dtype=dtype)
+    return graph.run(of_block, "times", out.dtype, ((),), _Relocation(graph.batch))[0]
 
 
-def _interpolated_times(t: np.ndarray, dtype: np.dtype) -> np.ndarray:
+def _interpolated_times(times: np.ndarray, dtype: np.dtype) -> np.ndarray:
     from .interpolation import interpolate
 
     identity = np.array([0, 0, 0, 1], dtype)
-    return interpolate(identity, identity, t=t, backend="numpy").t
+    return interpolate(identity, identity, t=times, backend="numpy").t
 
 
 # --------------------------------------------------------------------------- trajectories

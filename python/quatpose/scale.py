@@ -46,7 +46,7 @@ def client(spec: str = "local", **cluster_options: Any) -> Iterator[Any]:
     """
     if not isinstance(spec, str) or not spec:
         raise ValueError(f"Expected a Dask scheduler address or 'local[:N]', got {spec!r}.")
-    import distributed
+    distributed = zarr_io.extra("distributed")
 
     name, _, count = spec.partition(":")
     if name == "local":
@@ -111,7 +111,7 @@ def interpolate_store(source: Any, output: Any, *, steps: int | None = None, t: 
     scheduler.  A bad pose raises its ValueError with the pair's index in the
     whole input; ``output`` is then left as it was.
     """
-    import dask.array as da
+    da = zarr_io.extra("dask.array")
 
     from .interpolation import _steps_or_times, interpolate
 
@@ -139,8 +139,7 @@ def _write(members: dict[str, Any], output: Any, scalar_first: bool, force: bool
     When a block fails, the blocks being written elsewhere finish before the
     temporary store is removed (they would otherwise make its folders again).
     """
-    import dask
-    import dask.array as da
+    dask, da = zarr_io.extra("dask"), zarr_io.extra("dask.array")
 
     members = {key: a for key, a in members.items() if a is not None}
     if scalar_first:
@@ -205,7 +204,7 @@ def trajectory_store(source: Any, output: Any, *, times: Any = None, steps: int 
     :func:`interpolate_store`; ``method``, ``positions`` as for
     :class:`quatpose.interpolation.Trajectory`.
     """
-    import dask.array as da
+    da = zarr_io.extra("dask.array")
 
     from .interpolation import Trajectory, from_frames
 

@@ -22,6 +22,7 @@ store raises :class:`quatpose.io.InputError` with a one-line message.
 from __future__ import annotations
 
 import contextlib
+import importlib
 import os
 import secrets
 import shutil
@@ -34,7 +35,7 @@ from . import _validation as v
 from . import io as qio
 
 __all__ = ["is_store", "open_pairs", "open_keyframes", "check_store_path", "output_store", "StoreWriter",
-           "COMPRESSOR"]
+           "COMPRESSOR", "extra"]
 
 
 def is_store(path: Any) -> bool:
@@ -42,10 +43,17 @@ def is_store(path: Any) -> bool:
     return os.fspath(path).rstrip("/\\").lower().endswith(".zarr")
 
 
-def _zarr():
-    import zarr
+def extra(module: str):
+    """``import module`` of the ``dask`` extra (dask, distributed, zarr), or an ImportError saying how to get it."""
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        raise ImportError(f"{module} is missing ({exc}): zarr stores and Dask jobs need quatpose's dask extra, "
+                          "pip install 'quatpose[dask]'") from exc
 
-    return zarr
+
+def _zarr():
+    return extra("zarr")
 
 
 def _open_group(path: str):
@@ -106,8 +114,7 @@ def _pick(name: str, arrays: dict[str, Any], kinds: dict[str, tuple[str, ...]], 
 def _lazy(array: Any, rows: int | None, dtype: np.dtype, scalar_first: bool = False) -> Any:
     """A zarr array as a Dask array of ``dtype``, ``rows`` rows per block (None: the store's chunks);
     quaternions stored (w, x, y, z) are reordered to (x, y, z, w)."""
-    import dask.array as da
-
+    da = extra("dask.array")
     out = da.from_zarr(array, chunks=(rows,) + tuple(array.shape[1:]) if rows else None)
     if scalar_first:
         out = out[..., [1, 2, 3, 0]]
