@@ -147,7 +147,7 @@ def test_every_method_on_every_backend_matches_numpy(method, target):
     got = interpolate(q0, q1, 11, p0=p0, p1=p1, method=method, backend=name)
     ref = interpolate(q0, q1, 11, p0=p0, p1=p1, method=method, backend="numpy")
     assert got.q.shape == (6, 11, 4) and got.p.shape == (6, 11, 3)
-    assert got.q.dtype == dtype and got.p.dtype == dtype and got.t.dtype == dtype
+    assert got.q.dtype == dtype and got.p.dtype == dtype and got.t.dtype == np.float64
     tol = TOL[dtype] * (10 if method == "frame-lerp" else 1)  # an SVD in between
     assert np.max(angle(got.q, ref.q)) <= 4 * tol
     np.testing.assert_allclose(np.linalg.norm(got.q.astype(np.float64), axis=-1), 1, atol=4 * tol)
@@ -613,3 +613,44 @@ def test_trajectory_on_every_backend(method, target):
     wscale = max(1.0, np.abs(ref.angular_velocity(s)).max())
     np.testing.assert_allclose(got.angular_velocity(s), ref.angular_velocity(s), atol=1e3 * TOL[dtype] * wscale)
     np.testing.assert_allclose(out.p, ref(s).p, atol=10 * TOL[dtype])
+
+
+def test_trajectory_keeps_absolute_timestamps_in_float64():
+    """TUM-style times (seconds since 1970) with float32 keyframes: float32 would keep 80 distinct sample times
+    of 20,000 (its spacing there is 128 s); times and u are float64, only u is cast for the kernels."""
+    k = 200
+    times = 1305031040.10 + 0.03 * np.arange(k) + np.random.default_rng(1).uniform(0, 0.005, k)
+    q = quatpose.random(k, np.float32, seed=2)
+    p = np.random.default_rng(3).normal(size=(k, 3)).astype(np.float32)
+    clock = np.linspace(times[0], times[-1], 20_000)
+    got = Trajectory(times, q, p, method="squad", positions="catmull-rom", backend="numpy")(clock)
+    assert got.t.dtype == np.float64 and got.q.dtype == np.float32 and got.p.dtype == np.float32
+    np.testing.assert_array_equal(got.t, clock)
+    ref = Trajectory(times - times[0], q.astype(np.float64), p.astype(np.float64), method="squad",
+                     positions="catmull-rom", backend="numpy")(clock - times[0])
+    assert np.max(angle(got.q, ref.q)) <= 8 * TOL[np.dtype(np.float32)]
+    np.testing.assert_allclose(got.p, ref.p, atol=1e-5)
+    two = interpolate(q[:2], q[2:4], t=np.array([0.1, 0.7], np.float32), backend="numpy")
+    assert two.t.dtype == np.float64 and two.q.dtype == np.float32
+
+
+def test_messages_show_plain_numbers():
+    """The index and the values, as a user writes them: never NumPy 2's ``np.float64(...)``."""
+    times = 1305031040.10 + 0.03 * np.arange(100)
+    q = quatpose.random(100, seed=4)
+    dup = times.copy()
+    dup[78] = dup[77]
+    with pytest.raises(ValueError) as info:
+        Trajectory(dup, q)
+    assert str(info.value) == (f"`times` must be strictly increasing per trajectory, but times[78] = "
+                               f"{float(dup[78])!r} <= times[77] = {float(dup[77])!r}.")
+    with pytest.raises(ValueError, match=r"times\[1, 78\] = 1305031042\.\d+ <= times\[1, 77\] = .* \(trajectory 1\)\.$"):
+        Trajectory(np.stack([times, dup]), np.stack([q, q]))
+    nan = times.copy()
+    nan[77] = np.nan
+    with pytest.raises(ValueError, match=r"^`times` is non-finite \(NaN or inf\) at index 77: nan\.$"):
+        Trajectory(nan, q)
+    with pytest.raises(ValueError, match=r"^`t` is non-finite \(NaN or inf\) at index 1: inf\.$"):
+        interpolate(q[:2], q[2:4], t=np.array([0.5, np.inf], np.float32))
+    with pytest.raises(TypeError, match=r"got float64 2\.5\.$"):
+        interpolate(q[:2], q[2:4], np.float64(2.5))

@@ -41,6 +41,48 @@ def _shape_str(shape: Sequence[int]) -> str:
     return "(" + ", ".join(str(s) for s in shape) + ")"
 
 
+def plain_repr(value: Any) -> str:
+    """``repr(value)``, but a NumPy scalar as the plain number a user writes (``1305031105.498583``,
+    ``nan``, ``77``, ``True``; a float32 with the shortest digits that identify it), never NumPy 2's
+    ``np.float64(1305031105.498583)``."""
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value[()]
+    if isinstance(value, (np.number, np.bool_)):
+        return str(value)
+    return repr(value)
+
+
+def _index_str(index: Sequence[int]) -> str:
+    return ", ".join(str(int(i)) for i in index)
+
+
+def _first(bad: np.ndarray) -> tuple[int, ...]:
+    return tuple(int(i) for i in np.unravel_index(int(np.argmax(bad)), bad.shape))
+
+
+def check_finite(name: str, array: np.ndarray) -> None:
+    """ValueError naming the first NaN or inf of ``array`` (its index and value)."""
+    bad = ~np.isfinite(array)
+    if bad.any():
+        idx = _first(bad)
+        raise ValueError(f"`{name}` is non-finite (NaN or inf) at index {_index_str(idx)}: {plain_repr(array[idx])}.")
+
+
+def check_increasing_times(name: str, times: np.ndarray) -> None:
+    """Keyframe times (K,) or (B, K): finite and strictly increasing per trajectory (the last axis), else
+    ValueError naming the first bad index and its values (for (B, K): index (trajectory, keyframe))."""
+    check_finite(name, times)
+    bad = ~(np.diff(times, axis=-1) > 0)
+    if bad.any():
+        idx = _first(bad)
+        later = idx[:-1] + (idx[-1] + 1,)
+        where = f" (trajectory {idx[0]})" if times.ndim == 2 else ""
+        raise ValueError(
+            f"`{name}` must be strictly increasing per trajectory, but {name}[{_index_str(later)}] = "
+            f"{plain_repr(times[later])} <= {name}[{_index_str(idx)}] = {plain_repr(times[idx])}{where}."
+        )
+
+
 def _trailing_str(trailing: Sequence[int]) -> str:
     return "(..., " + ", ".join(str(s) for s in trailing) + ")" if trailing else "(...)"
 

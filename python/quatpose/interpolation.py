@@ -28,7 +28,7 @@ Conventions: quaternions (x, y, z, w), scalar last; Hamilton product; active
 rotations of column vectors; a *frame* is a (3, 3) array whose row k is the
 k-th axis vector of the frame in F's coordinates (so ``frame.T`` is the
 rotation matrix, ``rotate(q, e_k) == frame[k]``); radians; float32 stays
-float32.
+float32 (times excepted: they are float64 throughout).
 """
 from __future__ import annotations
 
@@ -75,7 +75,7 @@ class Poses:
 
     Attributes
     ----------
-    t : (M,) array, or (N, M) when a :class:`Trajectory` was sampled at per-trajectory times.
+    t : (M,) float64 times, or (N, M) when a :class:`Trajectory` was sampled at per-trajectory times.
     q : (N, M, 4) quaternions (x, y, z, w), unit (to rounding), sign continuous
         along each sequence (not canonicalized to w >= 0).
     p : (N, M, 3) positions, or None when no positions were given.
@@ -195,22 +195,20 @@ def _steps_or_times(steps: Any, t: Any) -> np.ndarray:
         )
     if steps is not None:
         if isinstance(steps, (bool, np.bool_)):
-            raise TypeError(f"Expected `steps` to be an integer >= 2, got {steps!r}.")
+            raise TypeError(f"Expected `steps` to be an integer >= 2, got {v.plain_repr(steps)}.")
         try:
             m = operator.index(steps)
         except TypeError:
-            raise TypeError(f"Expected `steps` to be an integer >= 2, got {type(steps).__name__} {steps!r}.") from None
+            raise TypeError(f"Expected `steps` to be an integer >= 2, got {type(steps).__name__} "
+                            f"{v.plain_repr(steps)}.") from None
         if m < 2:
             raise ValueError(f"Expected `steps` to be an integer >= 2 (both ends are included), got {m}.")
         return np.linspace(0.0, 1.0, m)
     times = v.as_numeric_array("t", t)
     if times.ndim != 1 or times.shape[0] == 0:
         raise _shape_error("t", "(M,) with M >= 1", times)
-    bad = ~np.isfinite(times)
-    if bad.any():
-        i = int(np.argmax(bad))
-        raise ValueError(f"`t` is non-finite (NaN or inf) at index {i}: {times[i]!r}.")
-    return times
+    v.check_finite("t", times)
+    return times.astype(np.float64)
 
 
 def _method(name: str, value: Any, allowed: tuple[str, ...]) -> str:
@@ -277,7 +275,8 @@ def interpolate(q0: Any, q1: Any, steps: int | None = None, *, t: Any = None, p0
     seq : Euler sequence for ``"euler-lerp"`` (ignored otherwise).
     backend, check : as everywhere in quatpose.
 
-    The dtype follows the input (float32 stays float32); ``Poses.t`` is in that dtype.
+    The dtype of ``q``, ``p`` and ``frames`` follows the input (float32 stays float32); ``Poses.t`` is
+    float64 (times are never rounded to the rotations' dtype; the kernels get them cast to it).
     """
     method = _method("method", method, METHODS)
     times = _steps_or_times(steps, t)
@@ -294,7 +293,7 @@ def interpolate(q0: Any, q1: Any, steps: int | None = None, *, t: Any = None, p0
     dtype = v.compute_dtype(values, [a for _, a in named])
     (n,) = v.broadcast_batch([(name, a.shape[:1]) for name, a in named])
     arrays = {name: np.ascontiguousarray(np.broadcast_to(a, (n,) + a.shape[1:]), dtype=dtype) for name, a in named}
-    tt = times.astype(dtype)
+    tt = times.astype(dtype)  # the interpolation parameter, in the compute dtype
 
     frames0 = frames1 = None
     if frames:
@@ -339,11 +338,11 @@ def interpolate(q0: Any, q1: Any, steps: int | None = None, *, t: Any = None, p0
         # ~7× faster than broadcasting over a trailing axis of 3, and still exact at t = 0 and 1.
         # The result is written into recycled memory (as the kernels' results are): a fresh
         # (N, M, 3) array would pay the first touch of its pages, about as long as the product.
-        weights = np.stack([1 - tt, tt], axis=1)
+        weights = np.stack([1 - times, times], axis=1).astype(dtype)
         ends = np.stack([arrays["p0"], arrays["p1"]], axis=1)
         p = _pool.empty((len(ends), len(tt), 3), np.result_type(weights, ends))
         np.matmul(weights, ends, out=p)
-    return Poses(t=tt, q=np.asarray(q, dtype=dtype), p=p, frames=out_frames, method=method)
+    return Poses(t=times, q=np.asarray(q, dtype=dtype), p=p, frames=out_frames, method=method)
 
 
 def _shorter_way_round(e0: np.ndarray, e1: np.ndarray) -> np.ndarray:
@@ -460,7 +459,10 @@ class Trajectory:
     Calling the trajectory with sample times (M,) (shared) or (B, M) gives
     :class:`Poses` with ``q`` (B, M, 4).  Samples outside [t_0, t_{K−1}] of
     their trajectory are clamped: the pose is held at the end keyframe and the
-    angular velocity there is zero.  The dtype follows ``q`` (and ``p``).
+    angular velocity there is zero.  The dtype of the rotations, positions and velocities follows ``q``
+    (and ``p``); times stay float64 whatever it is (keyframe and sample times, ``Poses.t``, and the local
+    parameter u, cast to the compute dtype only for the kernels), so absolute timestamps such as
+    1305031040.10 s keep their resolution with float32 keyframes.
     """
 
     def __init__(self, times: Any, q: Any, p: Any = None, *, method: str = "slerp", positions: str = "linear",
@@ -491,21 +493,9 @@ class Trajectory:
         ta = v.as_numeric_array("times", times).astype(np.float64)
         if ta.shape != (k,) and ta.shape != (b, k):
             raise _shape_error("times", f"({k},) or ({b}, {k}) to match `q` {v._shape_str(qa.shape)}", ta)
-        bad = ~np.isfinite(ta)
-        if bad.any():
-            idx = np.unravel_index(int(np.argmax(bad)), ta.shape)
-            raise ValueError(f"`times` is non-finite (NaN or inf) at index {_index_str(idx)}.")
-        steps = np.diff(ta, axis=-1)
-        bad = ~(steps > 0)
-        if bad.any():
-            idx = np.unravel_index(int(np.argmax(bad)), steps.shape)
-            later = idx[:-1] + (idx[-1] + 1,)
-            raise ValueError(
-                f"`times` must be strictly increasing per trajectory, but times[{_index_str(later)}] = "
-                f"{ta[later]!r} <= times[{_index_str(idx)}] = {ta[idx]!r}."
-            )
+        v.check_increasing_times("times", ta)
         self.times = ta
-        self._h = np.broadcast_to(steps, (b, k - 1))  # (B, K-1) segment durations, float64
+        self._h = np.broadcast_to(np.diff(ta, axis=-1), (b, k - 1))  # (B, K-1) segment durations, float64
 
         qn = _api.normalize(np.ascontiguousarray(qa, dtype=self.dtype), backend=backend, check=check)
         self.q = _sign_continuous(qn)  # (B, K, 4), hemisphere-continuous keyframes
@@ -568,10 +558,7 @@ class Trajectory:
             s = s[None]
         if not (s.ndim == 1 or (s.ndim == 2 and s.shape[0] == b)):
             raise _shape_error("times", f"(M,) or ({b}, M)", s)
-        bad = ~np.isfinite(s)
-        if bad.any():
-            idx = np.unravel_index(int(np.argmax(bad)), s.shape)
-            raise ValueError(f"`times` is non-finite (NaN or inf) at index {_index_str(idx)}.")
+        v.check_finite("times", s)
         knots = self.times
         full = np.broadcast_to(s, (b, s.shape[-1]))
         lo, hi = np.broadcast_to(knots[..., :1], (b, 1)), np.broadcast_to(knots[..., -1:], (b, 1))
@@ -608,7 +595,7 @@ class Trajectory:
         p = None
         if self.p is not None:
             p = self._positions(seg, u, h, derivative=False)
-        return Poses(t=s.astype(self.dtype), q=np.asarray(q, self.dtype), p=p, method=self.method)
+        return Poses(t=s, q=np.asarray(q, self.dtype), p=p, method=self.method)
 
     def _positions(self, seg, u, h, derivative: bool) -> np.ndarray:
         p = self.p.astype(np.float64)
@@ -672,10 +659,6 @@ class Trajectory:
                 _api.rotate(carry, omega_a.astype(self.dtype), backend=be, check=False), np.float64)
         omega = omega / h[..., None]
         return np.where(inside[..., None], omega, 0.0).astype(self.dtype)
-
-
-def _index_str(idx: tuple) -> str:
-    return ", ".join(str(int(i)) for i in idx)
 
 
 def _searchsorted_rows(knots: np.ndarray, samples: np.ndarray) -> np.ndarray:
