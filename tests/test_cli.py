@@ -601,6 +601,22 @@ def test_trajectory_progress_counts_every_pass(tmp_path, capsys, monkeypatch):
     assert " 60/60 samples" in err  # 4 trajectories x 5 samples x 3 passes
 
 
+def test_trajectory_refusal_names_the_index_and_the_values(tmp_path, capsys):
+    """The CLI says what the library knows: which keyframe, which values (no NumPy reprs), which trajectory."""
+    times = 1305031040.10 + 0.03 * np.arange(100)
+    dup = np.stack([times, times, times])
+    dup[2, 78] = dup[2, 77]
+    np.savez(tmp_path / "keys_dup.npz", times=dup, q=quatpose.random((3, 100), seed=1))
+    rc, _, err = run(capsys, "trajectory", tmp_path / "keys_dup.npz", "-o", tmp_path / "o.npz", "--steps", 4)
+    line = assert_refused(rc, err, tmp_path, ["keys_dup.npz"])
+    assert line == (f"quatpose: error: keys_dup.npz: `times` must be strictly increasing per trajectory, but "
+                    f"times[2, 78] = {float(dup[2, 77])!r} <= times[2, 77] = {float(dup[2, 77])!r} (trajectory 2).")
+    np.savez(tmp_path / "keys_nan.npz", times=np.r_[times[:77], np.inf, times[78:]], q=quatpose.random(100, seed=1))
+    rc, _, err = run(capsys, "trajectory", tmp_path / "keys_nan.npz", "-o", tmp_path / "o.npz", "--steps", 4)
+    line = assert_refused(rc, err, tmp_path, ["keys_dup.npz", "keys_nan.npz"])
+    assert line == "quatpose: error: keys_nan.npz: `times` is non-finite (NaN or inf) at index 77: inf."
+
+
 # --------------------------------------------------------------------------- demo, compare, backends
 
 

@@ -339,6 +339,31 @@ def test_keyframes(tmp_path):
         qio.open_keyframes(tmp_path / "bad3.npz")
 
 
+def test_keyframe_times_stay_float64_and_refusals_name_index_and_values(tmp_path):
+    """TUM-style times survive float32 rotations; a refusal names the index, the values and the trajectory."""
+    import quatpose
+
+    times = 1305031040.10 + 0.03 * np.arange(100)
+    q = quatpose.random((2, 100), np.float32, seed=3)
+    np.savez(tmp_path / "k.npz", times=times, q=q)
+    (start, got, rot, _), = qio.open_keyframes(tmp_path / "k.npz").chunks(2, np.float32)
+    assert got.dtype == np.float64 and rot.dtype == np.float32
+    np.testing.assert_array_equal(got, times)
+    dup = np.stack([times, times])
+    dup[1, 78] = dup[1, 77]
+    np.savez(tmp_path / "keys_dup.npz", times=dup, q=q)
+    with pytest.raises(InputError) as info:
+        qio.open_keyframes(tmp_path / "keys_dup.npz")
+    assert _message(info) == (f"keys_dup.npz: `times` must be strictly increasing per trajectory, but "
+                              f"times[1, 78] = {float(dup[1, 77])!r} <= times[1, 77] = {float(dup[1, 77])!r} "
+                              f"(trajectory 1).")
+    dup[1, 77] = np.nan
+    np.savez(tmp_path / "keys_nan.npz", times=dup, q=q)
+    with pytest.raises(InputError) as info:
+        qio.open_keyframes(tmp_path / "keys_nan.npz")
+    assert _message(info) == "keys_nan.npz: `times` is non-finite (NaN or inf) at index 1, 77: nan."
+
+
 # --------------------------------------------------------------------------- output
 
 

@@ -633,7 +633,8 @@ class KeyframeSource:
     times: np.ndarray | None = None  # (K,) or (B, K), float64 (small: read whole and checked at open)
 
     def chunks(self, size: int, dtype: Any = None):
-        """Iterate over (start, times (K,) or (b, K), rotations (b, K, 4|3,3), positions (b, K, 3) or None)."""
+        """Iterate over (start, float64 times (K,) or (b, K), rotations (b, K, 4|3,3) and positions (b, K, 3)
+        or None in ``dtype``)."""
         return self._chunks(max(1, int(size)), np.dtype(dtype or self.file_dtype))
 
 
@@ -685,10 +686,10 @@ def open_keyframes(path: str, *, scalar_first: bool = False) -> KeyframeSource:
     reader = tm.rows()
     times = np.array(reader.read(tm.shape[0]), dtype=np.float64)
     reader.finish()
-    if not np.all(np.isfinite(times)):
-        raise InputError(f"{name}: 'times' holds NaN or inf")
-    if np.any(np.diff(times, axis=-1) <= 0):
-        raise InputError(f"{name}: 'times' must be strictly increasing along each trajectory")
+    try:
+        v.check_increasing_times("times", times)
+    except ValueError as exc:
+        raise InputError(f"{name}: {exc}") from None
     times_range = (float(np.min(times[..., 0])), float(np.max(times[..., -1])))
 
     def chunks(size: int, out_dtype: np.dtype):
@@ -700,7 +701,7 @@ def open_keyframes(path: str, *, scalar_first: bool = False) -> KeyframeSource:
                 pos = np.array(pr.read(k), dtype=out_dtype)[None] if pr else None
                 if kind == "quaternions" and scalar_first:
                     rot = to_scalar_last(rot)
-                yield 0, times.astype(out_dtype), rot, pos
+                yield 0, times, rot, pos
             else:
                 for start in range(0, b, size):
                     rot = np.array(rr.read(size), dtype=out_dtype)
@@ -708,7 +709,7 @@ def open_keyframes(path: str, *, scalar_first: bool = False) -> KeyframeSource:
                         rot = to_scalar_last(rot)
                     pos = np.array(pr.read(size), dtype=out_dtype) if pr else None
                     tt = times if shared else times[start:start + len(rot)]
-                    yield start, tt.astype(out_dtype), rot, pos
+                    yield start, tt, rot, pos
             rr.finish()
             if pr:
                 pr.finish()
