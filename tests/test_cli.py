@@ -13,6 +13,7 @@ import pytest
 import quatpose
 from support import backend_or_skip
 from quatpose import _backends as registry
+from quatpose import cli
 from quatpose import interpolation as ip
 from quatpose import io as qio
 from quatpose.cli import main
@@ -97,9 +98,9 @@ def test_npz_quaternions_positions_matrices(tmp_path, capsys, any_backend, dtype
     tol = TOL[np.dtype(dtype)]
     with np.load(tmp_path / "out.npz", allow_pickle=False) as z:
         assert sorted(z.files) == ["R", "p", "q", "t"]
-        assert all(z[k].dtype == dtype for k in z.files)
+        assert all(z[k].dtype == dtype for k in ("q", "p", "R")) and z["t"].dtype == np.float64
         assert z["q"].shape == (13, 7, 4) and z["R"].shape == (13, 7, 3, 3) and z["p"].shape == (13, 7, 3)
-        np.testing.assert_allclose(z["t"], np.linspace(0, 1, 7), atol=tol)
+        np.testing.assert_array_equal(z["t"], np.linspace(0, 1, 7))
         np.testing.assert_allclose(z["q"], ref.q, atol=tol)
         np.testing.assert_allclose(z["p"], ref.p, atol=tol * 4)
         np.testing.assert_allclose(z["R"], quatpose.to_matrix(ref.q, backend="numpy"), atol=tol * 4)
@@ -184,23 +185,58 @@ def test_methods_and_times(tmp_path, capsys, any_backend, method):
 
 @pytest.mark.parametrize("inp", ["npz", "csv"])
 def test_chunked_equals_one_chunk(tmp_path, capsys, inp):
+    """--chunk counts poses: whole pairs per chunk give the same bytes; slices of a pair's steps the same
+    t, q and R, and positions to the last bit or one ulp (BLAS picks its matmul kernel by the shape)."""
     q0, q1, p0, p1 = make_pairs(23, seed=8)
     if inp == "npz":
         np.savez(tmp_path / "in.npz", q0=q0, q1=q1, p0=p0, p1=p1)
     else:
         write_csv(tmp_path / "in.csv", qio.CSV_QUATERNION_COLUMNS + qio.CSV_POSITION_COLUMNS, [q0, q1, p0, p1])
     src = tmp_path / f"in.{inp}"
+    chunks = {"one": [], "many": ["--chunk", 24], "single": ["--chunk", 6], "sliced": ["--chunk", 4]}
     for out in ("npz", "csv"):
         common = ["interpolate", src, "--steps", 6, "--matrices", "--backend", "numpy"]
-        assert run(capsys, *common, "-o", tmp_path / f"one.{out}")[0] == 0
-        assert run(capsys, *common, "-o", tmp_path / f"many.{out}", "--chunk", 4)[0] == 0
-        assert run(capsys, *common, "-o", tmp_path / f"single.{out}", "--chunk", 1)[0] == 0
-    with np.load(tmp_path / "one.npz") as a, np.load(tmp_path / "many.npz") as b, np.load(tmp_path / "single.npz") as c:
-        for key in ("t", "q", "p", "R"):
-            np.testing.assert_array_equal(a[key], b[key])
-            np.testing.assert_array_equal(a[key], c[key])
-    one = (tmp_path / "one.csv").read_bytes()
-    assert one == (tmp_path / "many.csv").read_bytes() == (tmp_path / "single.csv").read_bytes()
+        for name, chunk in chunks.items():
+            assert run(capsys, *common, "-o", tmp_path / f"{name}.{out}", *chunk)[0] == 0
+    one = np.load(tmp_path / "one.npz")
+    for name in ("many", "single", "sliced"):
+        with np.load(tmp_path / f"{name}.npz") as other:
+            for key in ("t", "q", "R"):
+                np.testing.assert_array_equal(one[key], other[key])
+            if name == "sliced":
+                np.testing.assert_array_max_ulp(one["p"], other["p"], maxulp=1)
+            else:
+                np.testing.assert_array_equal(one["p"], other["p"])
+    one_csv = (tmp_path / "one.csv").read_bytes()
+    assert one_csv == (tmp_path / "many.csv").read_bytes() == (tmp_path / "single.csv").read_bytes()
+    header, sliced = read_csv_output(tmp_path / "sliced.csv")
+    _, whole = read_csv_output(tmp_path / "one.csv")
+    np.testing.assert_array_equal(sliced[:, :7], whole[:, :7])  # pair, step, t, q
+    np.testing.assert_allclose(sliced[:, 7:], whole[:, 7:], rtol=1e-15, atol=1e-15)
+
+
+@pytest.mark.parametrize("out", ["npz", "csv"])
+def test_each_chunk_is_computed_once(tmp_path, capsys, monkeypatch, out):
+    """--matrices and positions in an .npz: one interpolate call per chunk (not one per member), a bar that
+    counts the poses once, and a summary that names the members written."""
+    q0, q1, p0, p1 = make_pairs(10)
+    np.savez(tmp_path / "in.npz", q0=q0, q1=q1, p0=p0, p1=p1)
+    calls = []
+    real = ip.interpolate
+
+    def counted(*args, **kwargs):
+        calls.append(len(kwargs["t"]))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(ip, "interpolate", counted)
+    monkeypatch.setattr(cli, "TARGET_CHUNK_POSES", 12)  # 2 pairs of 6 steps a chunk
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
+    rc, stdout, err = run(capsys, "interpolate", tmp_path / "in.npz", "-o", tmp_path / f"o.{out}", "--steps", 6,
+                          "--matrices", "--backend", "numpy")
+    assert rc == 0, err
+    assert calls == [6] * 5
+    assert " 60/60 poses" in err and " 61/" not in err
+    assert f"wrote {tmp_path / f'o.{out}'} (t, q, p, R): 10 pairs x 6 steps = 60 poses" in stdout
 
 
 def test_stored_and_compressed_inputs_agree(tmp_path, capsys):
@@ -309,7 +345,7 @@ def _nan_frame(tmp_path):
 def _two_bad_quaternions(tmp_path):
     arrays = _good(tmp_path)
     arrays["q0"][3] = 0
-    arrays["q1"][2] = np.inf  # same chunk of 2: the first bad pair is named, not the first member
+    arrays["q1"][2] = np.inf  # one chunk (2 pairs of 16 steps): the first bad pair is named, not the first member
     np.savez(tmp_path / "in.npz", **arrays)
 
 
@@ -353,7 +389,7 @@ BAD_INPUTS = {
 def test_bad_input_refused(tmp_path, capsys, case, out):
     name, build, words = BAD_INPUTS[case]
     build(tmp_path)
-    rc, _, err = run(capsys, "interpolate", tmp_path / name, "-o", tmp_path / f"out.{out}", "--chunk", 2,
+    rc, _, err = run(capsys, "interpolate", tmp_path / name, "-o", tmp_path / f"out.{out}", "--chunk", 32,
                      "--backend", "numpy")
     line = assert_refused(rc, err, tmp_path, [name])
     assert words in line
@@ -481,20 +517,21 @@ def test_help(capsys, command):
 # --------------------------------------------------------------------------- SIGINT
 
 
-def test_sigint_leaves_no_partial_output(tmp_path):
+@pytest.mark.parametrize("out", ["csv", "npz"])
+def test_sigint_leaves_no_partial_output(tmp_path, out):
+    """Interrupted while writing: the temporary output and, for .npz, its temporary members are removed."""
     n = 20000
     np.savez(tmp_path / "big.npz", q0=quatpose.random(n, seed=1), q1=quatpose.random(n, seed=2))
-    out = tmp_path / "out.csv"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "quatpose.cli", "interpolate", str(tmp_path / "big.npz"), "-o", str(out),
-         "--steps", "64", "--chunk", "200", "--backend", "numpy"],
+        [sys.executable, "-m", "quatpose.cli", "interpolate", str(tmp_path / "big.npz"), "-o",
+         str(tmp_path / f"out.{out}"), "--steps", "64", "--chunk", "12800", "--backend", "numpy"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, cwd=tmp_path)
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and proc.poll() is None:
-            temps = [f for f in os.listdir(tmp_path) if f.startswith(".out.csv.")]
-            if temps and os.path.getsize(tmp_path / temps[0]) > 1_000_000:
+            temps = [f for f in os.listdir(tmp_path) if f.startswith(f".out.{out}.")]
+            if any(os.path.getsize(tmp_path / f) > 1_000_000 for f in temps if os.path.exists(tmp_path / f)):
                 break
             time.sleep(0.02)
         assert proc.poll() is None, "the run ended before it could be interrupted"
@@ -564,6 +601,91 @@ def test_trajectory_per_trajectory_times_and_csv(tmp_path, capsys):
     np.testing.assert_allclose(data[:, 3:7], ref.q[..., [3, 0, 1, 2]].reshape(-1, 4), atol=1e-12)
 
 
+def _tum_keys(tmp_path, dtype=np.float64, k=50):
+    """Keyframes at TUM-style absolute times (seconds since 1970, 30 Hz with jitter)."""
+    times = 1305031040.10 + 0.03 * np.arange(k) + np.random.default_rng(1).uniform(0, 0.005, k)
+    q = quatpose.random(k, seed=2)
+    p = np.random.default_rng(3).normal(size=(k, 3))
+    np.savez(tmp_path / "keys.npz", times=times, q=q.astype(dtype), p=p.astype(dtype))
+    return times, q, p
+
+
+@pytest.mark.parametrize("file_dtype, flag", [(np.float64, ["--dtype", "float32"]), (np.float32, [])])
+def test_trajectory_keeps_absolute_timestamps(tmp_path, capsys, file_dtype, flag):
+    """float32 rotations, float64 times: t is written in float64 (17 digits in CSV), u computed in float64."""
+    times, q, p = _tum_keys(tmp_path, file_dtype)
+    clock = np.linspace(times[0], times[-1], 5)
+    for out in ("npz", "csv"):
+        rc, _, err = run(capsys, "trajectory", tmp_path / "keys.npz", "-o", tmp_path / f"r.{out}", "--steps", 5,
+                         "--method", "squad", *flag, "--backend", "numpy")
+        assert rc == 0, err
+    ref = ip.Trajectory(times - times[0], q, p, method="squad", backend="numpy")(clock - times[0])
+    with np.load(tmp_path / "r.npz") as z:
+        assert z["t"].dtype == np.float64 and z["q"].dtype == np.float32
+        np.testing.assert_array_equal(z["t"], clock)
+        np.testing.assert_allclose(z["q"], ref.q, atol=4e-6)
+        np.testing.assert_allclose(z["p"], ref.p, atol=4e-6)
+    _, data = read_csv_output(tmp_path / "r.csv")
+    np.testing.assert_array_equal(data[:, 2], clock)
+    rc, _, err = run(capsys, "trajectory", tmp_path / "keys.npz", "-o", tmp_path / "listed.npz", "--times",
+                     repr(float(clock[1])), repr(float(clock[3])), *flag, "--backend", "numpy")
+    assert rc == 0, err
+    with np.load(tmp_path / "listed.npz") as z:
+        np.testing.assert_array_equal(z["t"], clock[[1, 3]])
+
+
+@pytest.mark.parametrize("per_trajectory", [False, True])
+def test_trajectory_sliced_along_time_equals_one_chunk(tmp_path, capsys, per_trajectory):
+    """--chunk smaller than a trajectory's samples: slices of one trajectory, the same bytes as one chunk."""
+    times, q, p = _keys(tmp_path, per_trajectory=per_trajectory)
+    common = ["trajectory", tmp_path / "keys.npz", "--steps", 9, "--method", "squad", "--positions", "catmull-rom",
+              "--angular-velocity", "--matrices", "--backend", "numpy"]
+    chunks = {"one": [], "rows": ["--chunk", 18], "slices": ["--chunk", 4], "single": ["--chunk", 1]}
+    for out in ("npz", "csv"):
+        for name, chunk in chunks.items():
+            rc, _, err = run(capsys, *common, "-o", tmp_path / f"{name}.{out}", *chunk)
+            assert rc == 0, err
+    s = np.linspace(times[..., 0], times[..., -1], 9, axis=-1)
+    traj = ip.Trajectory(times, q, p, method="squad", positions="catmull-rom", backend="numpy")
+    with np.load(tmp_path / "one.npz") as one:
+        np.testing.assert_array_equal(one["t"], s)
+        np.testing.assert_allclose(one["q"], traj(s).q, atol=1e-12)
+        np.testing.assert_allclose(one["omega"], traj.angular_velocity(s), atol=1e-9)
+        for name in ("rows", "slices", "single"):
+            with np.load(tmp_path / f"{name}.npz") as other:
+                assert other.files == one.files
+                for key in one.files:
+                    np.testing.assert_array_equal(other[key], one[key])
+            assert (tmp_path / f"{name}.csv").read_bytes() == (tmp_path / "one.csv").read_bytes()
+
+
+def test_trajectory_memory_is_bounded_by_the_chunk(tmp_path):
+    """One long trajectory, 1M samples (64 MB of q, p and t): the peak RSS grows by about a chunk (~5 MB at 16,384
+    samples), not with the output (as one chunk of the whole length it grew by ~190 MB).  A subprocess, for its
+    own peak RSS."""
+    k = 50
+    np.savez(tmp_path / "keys.npz", times=np.cumsum(np.random.default_rng(0).uniform(0.5, 1.5, k)),
+             q=quatpose.random(k, seed=1), p=np.random.default_rng(2).normal(size=(k, 3)))
+    script = (
+        "import resource, sys\n"
+        "from quatpose.cli import main\n"
+        "common = ['trajectory', 'keys.npz', '--backend', 'numpy', '--quiet', '--chunk', '16384']\n"
+        "assert main(common + ['-o', 'warm.npz', '--steps', '100']) == 0\n"  # every import, every code path
+        "before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+        "assert main(common + ['-o', 'long.npz', '--steps', '1000000']) == 0\n"
+        "print(before, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    before, after = (int(x) for x in done.stdout.split())  # KiB
+    output = os.path.getsize(tmp_path / "long.npz")
+    assert output > 60e6
+    assert (after - before) * 1024 < output / 4, (before, after, output)
+    with np.load(tmp_path / "long.npz") as z:
+        t = z["t"]
+    assert t.shape == (1_000_000,) and np.all(np.diff(t) > 0)
+
+
 def test_trajectory_bad_keys(tmp_path, capsys):
     q = quatpose.random((2, 4), seed=1)
     np.savez(tmp_path / "keys.npz", times=np.array([0.0, 1.0, 0.5, 2.0]), q=q)
@@ -591,14 +713,15 @@ def test_trajectory_bad_keys(tmp_path, capsys):
     assert "keys.npz: frames[1, 2] is not orthonormal" in line and "--orthonormalize" in line
 
 
-def test_trajectory_progress_counts_every_pass(tmp_path, capsys, monkeypatch):
-    """Per-trajectory times in chunks are one more pass over the chunks (t, then q and p): the bar ends at its total."""
+def test_trajectory_progress_counts_the_samples_once(tmp_path, capsys, monkeypatch):
+    """Every chunk is computed once, whatever the members: the bar ends at the summary's count."""
     _keys(tmp_path, per_trajectory=True)
     monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
-    rc, _, err = run(capsys, "trajectory", tmp_path / "keys.npz", "-o", tmp_path / "path.npz", "--steps", 5,
-                     "--chunk", 3, "--backend", "numpy")
+    rc, out, err = run(capsys, "trajectory", tmp_path / "keys.npz", "-o", tmp_path / "path.npz", "--steps", 5,
+                       "--chunk", 3, "--matrices", "--angular-velocity", "--backend", "numpy")
     assert rc == 0, err
-    assert " 60/60 samples" in err  # 4 trajectories x 5 samples x 3 passes
+    assert " 20/20 samples" in err and " 21/" not in err  # 4 trajectories x 5 samples
+    assert "wrote " + str(tmp_path / "path.npz") + " (t, q, p, R, omega): 4 trajectories x 5 samples = 20 poses" in out
 
 
 def test_trajectory_refusal_names_the_index_and_the_values(tmp_path, capsys):
@@ -782,7 +905,7 @@ def test_orthonormalize_and_dtype(tmp_path, capsys):
                      "--orthonormalize", "--dtype", "float32")
     assert rc == 0, err
     with np.load(tmp_path / "a.npz") as z:
-        assert z["q"].dtype == np.float32 and z["t"].dtype == np.float32
+        assert z["q"].dtype == np.float32 and z["t"].dtype == np.float64
         # the end pose is the nearest rotation of the noisy frame: within ~1e-3 of q1
         end = z["q"][:, -1].astype(np.float64)
         assert np.max(np.abs(np.abs(np.sum(end * q1, axis=-1)) - 1)) < 1e-4
@@ -801,12 +924,13 @@ def test_orthonormalize_names_the_frame_it_cannot_repair(tmp_path, capsys):
                          "--orthonormalize", "--chunk", chunk)
         return assert_refused(rc, err, tmp_path, ["in.npz"])
 
-    assert "in.npz: frames1 at pair 5 has no unique nearest rotation" in refusal("2")  # chunk 3, row 1
-    assert "in.npz: frames1 at pair 5 has no unique nearest rotation" in refusal("7")
+    # --chunk counts poses: 16 steps a pair, so 32 is 2 pairs a chunk
+    assert "in.npz: frames1 at pair 5 has no unique nearest rotation" in refusal("32")  # chunk 3, row 1
+    assert "in.npz: frames1 at pair 5 has no unique nearest rotation" in refusal("112")
     f1[3, 0, 0] = np.nan
-    assert "in.npz: frames1 at pair 3 is non-finite (NaN or inf); --orthonormalize cannot repair it" in refusal("2")
+    assert "in.npz: frames1 at pair 3 is non-finite (NaN or inf); --orthonormalize cannot repair it" in refusal("32")
     f1[3, 0, 0], f1[5] = 1.0, np.eye(3)
-    assert "in.npz: frames0 at pair 6 has no unique nearest rotation" in refusal("4")
+    assert "in.npz: frames0 at pair 6 has no unique nearest rotation" in refusal("64")
 
 
 def test_trajectory_frames_single(tmp_path, capsys):

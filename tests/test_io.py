@@ -371,17 +371,32 @@ def _listing(folder):
     return sorted(os.listdir(folder))
 
 
-def test_npz_stream_writer_roundtrip(tmp_path):
+def test_npz_block_writer_roundtrip(tmp_path):
+    """Blocks land where they belong in any order: whole rows, slices of one row, (rows, steps) blocks."""
     q = np.random.default_rng(0).normal(size=(10, 5, 4))
+    t = np.random.default_rng(1).normal(size=(10, 5))
     out = tmp_path / "out.npz"
-    with qio.atomic_output(out) as f, qio.NpzStreamWriter(f) as w:
-        w.write_array("t", np.float64, (5,), [np.linspace(0, 1, 5)])
-        w.write_array("q", np.float32, (10, 5, 4), [q[:3], q[3:4], q[4:]])
-        w.write_array("empty", np.float64, (0, 5, 3), [])
+    layout = {"t": (np.float64, (10, 5)), "q": (np.float32, (10, 5, 4)), "s": (np.float64, (5,)),
+              "empty": (np.float64, (0, 5, 3))}
+    with qio.atomic_output(out) as f, qio.NpzBlockWriter(out, layout) as w:
+        assert len(_listing(tmp_path)) == 5  # the output's and one temporary .npy per member, hidden
+        assert all(name.startswith(".out.npz.") for name in _listing(tmp_path))
+        w.write("q", (3, 0), q[3:])
+        w.write("q", (1, 2), q[1:2, 2:])
+        w.write("q", (0, 0), q[:1])
+        w.write("q", (1, 0), q[1:3, :2])
+        w.write("q", (2, 2), q[2:3, 2:])
+        w.write("t", (0, 0), t[:, :3])
+        w.write("t", (0, 3), t[:, 3:])
+        w.write("s", (2,), np.arange(2.0, 5.0))
+        w.write("s", (0,), np.arange(2.0))
+        w.finish(f)
     assert _listing(tmp_path) == ["out.npz"]
     with np.load(out, allow_pickle=False) as z:
-        np.testing.assert_array_equal(z["t"], np.linspace(0, 1, 5))
+        assert z.files == ["t", "q", "s", "empty"]
+        np.testing.assert_array_equal(z["t"], t)
         np.testing.assert_array_equal(z["q"], q.astype(np.float32))
+        np.testing.assert_array_equal(z["s"], np.arange(5.0))
         assert z["empty"].shape == (0, 5, 3)
     members = qio._open_npz(str(out))  # uncompressed: memory-mappable again, CRCs correct
     reader = members["q"].rows()
@@ -389,10 +404,39 @@ def test_npz_stream_writer_roundtrip(tmp_path):
     reader.finish()
 
 
-def test_npz_stream_writer_wrong_row_count_raises(tmp_path):
-    with pytest.raises(RuntimeError):
-        with qio.atomic_output(tmp_path / "o.npz") as f, qio.NpzStreamWriter(f) as w:
-            w.write_array("q", np.float64, (4, 4), [np.ones((3, 4))])
+def test_npz_block_writer_refuses_incomplete_or_misplaced_blocks(tmp_path):
+    layout = {"q": (np.float64, (4, 4))}
+    with pytest.raises(RuntimeError, match="12 elements of 'q' written"):
+        with qio.atomic_output(tmp_path / "o.npz") as f, qio.NpzBlockWriter(tmp_path / "o.npz", layout) as w:
+            w.write("q", (0,), np.ones((3, 4)))
+            w.finish(f)
+    assert _listing(tmp_path) == []
+    with pytest.raises(RuntimeError, match="does not fit"):
+        with qio.atomic_output(tmp_path / "o.npz") as f, qio.NpzBlockWriter(tmp_path / "o.npz", layout) as w:
+            w.write("q", (2,), np.ones((3, 4)))
+    assert _listing(tmp_path) == []
+
+
+@pytest.mark.parametrize("when", ["writing", "copying into the archive"])
+def test_npz_block_writer_removes_its_files_on_interrupt(tmp_path, monkeypatch, when):
+    copies = []
+
+    def interrupted_copy(*args):  # the first member is copied, the second interrupted
+        if copies:
+            raise KeyboardInterrupt()
+        copies.append(args)
+        real_copy(*args)
+
+    real_copy = qio.shutil.copyfileobj
+    monkeypatch.setattr(qio.shutil, "copyfileobj", interrupted_copy)
+    with pytest.raises(KeyboardInterrupt):
+        with qio.atomic_output(tmp_path / "o.npz") as f, \
+                qio.NpzBlockWriter(tmp_path / "o.npz", {"q": (np.float64, (4, 4)), "p": (np.float64, (4, 3))}) as w:
+            w.write("q", (0,), np.ones((4, 4)))
+            if when == "writing":
+                raise KeyboardInterrupt()
+            w.write("p", (0,), np.ones((4, 3)))
+            w.finish(f)
     assert _listing(tmp_path) == []
 
 
@@ -455,3 +499,17 @@ def test_csv_writer(tmp_path):
     assert float(first[4]) == q[0, 0, 1]  # 17 significant digits: exact round trip
     back = np.loadtxt(tmp_path / "o.csv", delimiter=",", skiprows=1)
     np.testing.assert_array_equal(back[:, 3:7], q.reshape(6, 4))
+
+
+def test_csv_writer_steps_from_first_step_and_times_in_float64(tmp_path):
+    """A slice of a long trajectory numbers its steps from ``first_step``; float32 poses keep float64 times."""
+    t = 1305031040.1 + np.array([0.0, 0.03, 0.06])
+    q = np.ones((1, 3, 4), np.float32) / 2
+    cols = qio.csv_output_columns(positions=False, matrices=False, scalar_first=False, index="trajectory")
+    with qio.atomic_output(tmp_path / "o.csv") as f:
+        w = qio.CsvPoseWriter(f, cols, np.float32)
+        w.write(4, t, q, first_step=7)
+        w.close()
+    back = np.loadtxt(tmp_path / "o.csv", delimiter=",", skiprows=1)
+    np.testing.assert_array_equal(back[:, :2], [[4, 7], [4, 8], [4, 9]])
+    np.testing.assert_array_equal(back[:, 2], t)

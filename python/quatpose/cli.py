@@ -26,7 +26,9 @@ from .io import InputError
 
 PROG = "quatpose"
 DEFAULT_STEPS = 16
-TARGET_CHUNK_POSES = 1 << 20  # poses per chunk by default (~32 MiB of float64 quaternions)
+# Poses per chunk by default: what bounds the peak memory of interpolate and trajectory
+# (bench/README.md, "Memory of the command line", has the measured peaks).
+TARGET_CHUNK_POSES = 1 << 19
 DEMO_FRAMES_PNG = "quatpose_demo_frames.png"
 DEMO_METRICS_PNG = "quatpose_demo_metrics.png"
 COMPARE_PNG = "quatpose_compare.png"
@@ -74,14 +76,16 @@ input formats (IN):
 OUTPUT_FORMATS = """\
 output formats (OUT, chosen by its extension; written to a temporary file in the same
 folder and renamed when complete):
-  .npz  t (M,)   q (N, M, 4)   p (N, M, 3) if positions were given
+  .npz  t (M,) float64 (whatever --dtype)   q (N, M, 4)   p (N, M, 3) if positions were given
         R (N, M, 3, 3) rotation matrices with --matrices (columns = rotated axes;
         for frame-lerp: of the nearest rotations)
-        Uncompressed, each array streamed chunk by chunk.
+        Uncompressed.  Each chunk is computed once and its members are written to one
+        temporary .npy per member next to OUT, copied into OUT at the end (the folder needs
+        room for about OUT plus its largest member while that runs).
   .csv  one line per (pair, step):
           pair,step,t,q_x,q_y,q_z,q_w[,p_x,p_y,p_z][,R_00,R_01,...,R_22]
         (q_w,q_x,q_y,q_z with --scalar-first; R_ij = row i, column j), 17 significant digits
-        for float64, 9 for float32.
+        for float64 and for t, 9 for float32.
 """
 
 BEHAVIOUR = """\
@@ -115,7 +119,7 @@ sample times: --times T [T ...] (shared by all trajectories), or --steps M: M ev
 times from the first to the last keyframe time of each trajectory (then t is (B, M) when
 times is (B, K)).  Samples outside a trajectory's keyframe times hold its end pose.
 
-output (.npz): t (M,) or (B, M), q (B, M, 4), p (B, M, 3) with positions, R (B, M, 3, 3) with
+output (.npz): t (M,) or (B, M) float64, q (B, M, 4), p (B, M, 3) with positions, R (B, M, 3, 3) with
 --matrices, omega (B, M, 3) with --angular-velocity (rad per unit time, world frame).
 (.csv): trajectory,step,t,q_x,q_y,q_z,q_w[,p_x,p_y,p_z][,R_00..R_22][,omega_x,omega_y,omega_z]
 
@@ -262,7 +266,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seq", default="xyz", help="Euler sequence for euler-lerp (default xyz, SciPy's strings)")
     p.add_argument("--orthonormalize", action="store_true",
                    help="frames input: use the nearest rotation of frames that are not quite orthonormal")
-    output_options(p, f"pairs per chunk (default: about {TARGET_CHUNK_POSES:,} poses per chunk)")
+    output_options(p, f"poses per chunk (default {TARGET_CHUNK_POSES:,}): whole pairs while they fit, else "
+                      "slices of one pair's steps")
     p.set_defaults(func=cmd_interpolate)
 
     p = add("trajectory", "Sample keyframe trajectories (B trajectories of K keyframes).", TRAJECTORY_EPILOG)
@@ -274,7 +279,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", choices=TRAJECTORY_METHODS, default="slerp", help="rotations: slerp (C0) or squad (C1)")
     p.add_argument("--positions", choices=POSITION_METHODS, default="linear", help="positions: linear or catmull-rom")
     p.add_argument("--angular-velocity", action="store_true", help="also write omega (rad per unit time)")
-    output_options(p, f"trajectories per chunk (default: about {TARGET_CHUNK_POSES:,} samples per chunk)")
+    output_options(p, f"samples per chunk (default {TARGET_CHUNK_POSES:,}): whole trajectories while they fit, "
+                      "else slices of one trajectory's samples")
     p.set_defaults(func=cmd_trajectory)
 
     p = add("demo", "The lecture's example, a million-pose benchmark checked against the reference, pictures.",
@@ -551,6 +557,10 @@ def _bad_row_error(src_name: str, named: Sequence[tuple[str, np.ndarray]], kind:
 
 _MEMBER_TRAILING = {"q": (4,), "p": (3,), "R": (3, 3), "omega": (3,)}
 
+# One chunk of output: (first row (pair or trajectory), first sample, float64 times (S,) shared by the
+# rows or (R, S), {member: (R, S, ...) array in the output dtype} for q, p, R, omega).
+_Block = tuple[int, int, np.ndarray, dict[str, np.ndarray]]
+
 
 def _member(key: str, poses: Any, omega: np.ndarray | None, dtype: np.dtype, args) -> np.ndarray:
     """Output member ``key`` (q, p, R or omega) of one chunk, in ``dtype``; q in --scalar-first order."""
@@ -562,20 +572,63 @@ def _member(key: str, poses: Any, omega: np.ndarray | None, dtype: np.dtype, arg
     return np.asarray(poses.p if key == "p" else omega, dtype=dtype)
 
 
-def _replayable(produce: Callable[[], Iterator[Any]], keep: bool) -> Callable[[], Iterator[Any]]:
-    """Each call is a pass over ``produce()``; with ``keep`` (one chunk) later calls replay the first pass."""
-    kept: list = []
+def _chunk_shape(m: int, args) -> tuple[int, int]:
+    """(rows, samples) per chunk of --chunk poses: whole rows while they fit, else slices of one row."""
+    poses = args.chunk or TARGET_CHUNK_POSES
+    return max(1, poses // m), min(m, poses)
 
-    def passes() -> Iterator[Any]:
-        if kept:
-            yield from kept
-            return
-        for item in produce():
-            if keep:
-                kept.append(item)
-            yield item
 
-    return passes
+def _sample_slices(m: int, args) -> Iterator[tuple[int, int]]:
+    """(start, stop) of each chunk's samples along a row of ``m``."""
+    step = _chunk_shape(m, args)[1]
+    return ((start, min(m, start + step)) for start in range(0, m, step))
+
+
+def _even_times(first: Any, last: Any, m: int, start: int, stop: int) -> np.ndarray:
+    """Samples ``start:stop`` of ``np.linspace(first, last, m)`` (first, last: scalars, or (R,) for (R, S)),
+    computed as linspace computes each sample, so the slices of a chunked run are the unchunked numbers."""
+    first = np.asarray(first, np.float64)[..., None]
+    last = np.asarray(last, np.float64)[..., None]
+    t = np.arange(start, stop, dtype=np.float64) * ((last - first) / (m - 1)) + first
+    if stop == m:
+        t[..., -1] = last[..., 0]
+    return t
+
+
+def _write_output(args, out_kind: str, inputs: list[str], shape: tuple[int, int], dtype: np.dtype,
+                  members: list[str], shared_times: Callable[[int, int], np.ndarray] | None,
+                  blocks: Iterator[_Block], csv_index: str, progress: "_Progress") -> list[str]:
+    """Write each block of every member as it comes (each chunk is computed once); the members written.
+
+    ``shared_times(start, stop)`` gives samples of the .npz's (M,) ``t``; without it ``t`` is (N, M),
+    from the blocks.  Times are written in float64 whatever ``dtype``.
+    """
+    n, m = shape
+    with qio.atomic_output(args.output, force=args.force, inputs=inputs) as f:
+        if out_kind == "npz":
+            layout = {"t": (np.float64, (m,) if shared_times else (n, m))}
+            layout.update({key: (dtype, (n, m) + _MEMBER_TRAILING[key]) for key in members})
+            with qio.NpzBlockWriter(args.output, layout) as writer:
+                if shared_times is not None:
+                    for start, stop in _sample_slices(m, args):
+                        writer.write("t", (start,), shared_times(start, stop))
+                for row, first_step, t, values in blocks:
+                    if shared_times is None:
+                        writer.write("t", (row, first_step), t)
+                    for key in members:
+                        writer.write(key, (row, first_step), values[key])
+                    progress.update(values["q"].shape[0] * values["q"].shape[1])
+                writer.finish(f)
+        else:
+            cols = qio.csv_output_columns(positions="p" in members, matrices="R" in members,
+                                          scalar_first=args.scalar_first, index=csv_index,
+                                          angular_velocity="omega" in members)
+            writer = qio.CsvPoseWriter(f, cols, dtype)
+            for row, first_step, t, values in blocks:
+                writer.write(row, t, *(values[key] for key in members), first_step=first_step)
+                progress.update(values["q"].shape[0] * values["q"].shape[1])
+            writer.close()
+    return ["t"] + members
 
 
 # --------------------------------------------------------------------------- interpolate
@@ -599,7 +652,9 @@ def _repaired_frames(src_name: str, named: Sequence[tuple[str, np.ndarray]],
     return repaired
 
 
-def _interpolate_chunk(src: qio.PairSource, chunk: qio.PairChunk, t: np.ndarray, args, dtype: np.dtype):
+def _interpolated_blocks(src: qio.PairSource, chunk: qio.PairChunk, times: Callable[[int, int], np.ndarray],
+                         m: int, args, dtype: np.dtype, members: list[str]) -> Iterator[_Block]:
+    """The blocks of one chunk of pairs: its samples in slices of at most --chunk poses."""
     ip = _interpolation()
     name = os.path.basename(src.path)
 
@@ -614,14 +669,17 @@ def _interpolate_chunk(src: qio.PairSource, chunk: qio.PairChunk, t: np.ndarray,
     frames = src.kind == "frames"
     if frames and args.orthonormalize:
         r0, r1 = _repaired_frames(name, [("frames0", r0), ("frames1", r1)], label)
-    try:
-        return ip.interpolate(r0, r1, t=t, p0=chunk.p0, p1=chunk.p1, frames=frames, method=args.method,
-                              seq=args.seq, backend=args.backend)
-    except ValueError as exc:  # the backend was resolved up front (_backend_info), so this is about the data
-        members = [("frames0", r0), ("frames1", r1)] if frames else [("q0", r0), ("q1", r1)]
-        found = _bad_row_error(name, members, src.kind, label, dtype, args.scalar_first)
-        span = f"pairs {chunk.start}..{chunk.start + len(chunk) - 1}"
-        raise found or InputError(f"{name}: {span}: {_one_line(exc)}") from None
+    for start, stop in _sample_slices(m, args):
+        t = times(start, stop)
+        try:
+            poses = ip.interpolate(r0, r1, t=t, p0=chunk.p0, p1=chunk.p1, frames=frames, method=args.method,
+                                   seq=args.seq, backend=args.backend)
+        except ValueError as exc:  # the backend was resolved up front (_backend_info), so this is about the data
+            named = [("frames0", r0), ("frames1", r1)] if frames else [("q0", r0), ("q1", r1)]
+            found = _bad_row_error(name, named, src.kind, label, dtype, args.scalar_first)
+            span = f"pairs {chunk.start}..{chunk.start + len(chunk) - 1}"
+            raise found or InputError(f"{name}: {span}: {_one_line(exc)}") from None
+        yield chunk.start, start, t, {key: _member(key, poses, None, dtype, args) for key in members}
 
 
 def cmd_interpolate(args) -> int:
@@ -630,54 +688,42 @@ def cmd_interpolate(args) -> int:
     out_kind = _output_kind(args.output)
     qio.check_output_path(args.output, force=args.force, inputs=[args.input])
     if args.times is not None:
-        t = _times_list(args.times)
+        listed = _times_list(args.times)
+        m = len(listed)
+
+        def times(start: int, stop: int) -> np.ndarray:
+            return listed[start:stop]
     else:
-        t = np.linspace(0.0, 1.0, args.steps or DEFAULT_STEPS)
+        m = args.steps or DEFAULT_STEPS
+
+        def times(start: int, stop: int) -> np.ndarray:
+            return _even_times(0.0, 1.0, m, start, stop)
     from ._validation import euler_sequence
 
     if args.method == "euler-lerp":
         euler_sequence(args.seq)
     src = qio.open_pairs(args.input, scalar_first=args.scalar_first)
     dtype = np.dtype(args.dtype) if args.dtype else src.file_dtype
-    t = t.astype(dtype)
-    n, m = src.n, len(t)
-    chunk_pairs = args.chunk or max(1, TARGET_CHUNK_POSES // m)
-    backend_name, backend_desc = _backend_info(args.backend, dtype, min(n, chunk_pairs) * m)
+    n = src.n
+    rows, step = _chunk_shape(m, args)
+    backend_name, backend_desc = _backend_info(args.backend, dtype, min(n, rows) * step)
     members = ["q"] + (["p"] if src.has_positions else []) + (["R"] if args.matrices else [])
-    single = n <= chunk_pairs
-    # The .npz members are written one after another, so with several chunks each member computes them
-    # again: memory stays bounded by a chunk (one chunk is kept and reused).
-    passes = 1 if (out_kind == "csv" or single) else len(members)
-    progress = _Progress(n * m * passes, _progress_enabled(args))
+    progress = _Progress(n * m, _progress_enabled(args))
 
-    def produce() -> Iterator[tuple[int, Any, None]]:
-        for chunk in src.chunks(chunk_pairs, dtype):
-            poses = _interpolate_chunk(src, chunk, t, args, dtype)
-            progress.update(len(chunk) * m)
-            yield chunk.start, poses, None
+    def blocks() -> Iterator[_Block]:
+        for chunk in src.chunks(rows, dtype):
+            yield from _interpolated_blocks(src, chunk, times, m, args, dtype, members)
 
-    computed = _replayable(produce, keep=single)
     try:
-        with qio.atomic_output(args.output, force=args.force, inputs=[args.input]) as f:
-            if out_kind == "npz":
-                with qio.NpzStreamWriter(f) as writer:
-                    writer.write_array("t", dtype, (m,), [t])
-                    for key in members:
-                        writer.write_array(key, dtype, (n, m) + _MEMBER_TRAILING[key],
-                                           (_member(key, pz, om, dtype, args) for _, pz, om in computed()))
-            else:
-                cols = qio.csv_output_columns(positions=src.has_positions, matrices=args.matrices,
-                                              scalar_first=args.scalar_first)
-                writer = qio.CsvPoseWriter(f, cols, dtype)
-                for start, pz, om in computed():
-                    writer.write(start, t, *(_member(key, pz, om, dtype, args) for key in members))
-                writer.close()
+        written = _write_output(args, out_kind, [args.input], (n, m), dtype, members, times, blocks(), "pair",
+                                progress)
     finally:
         progress.close()
     seconds = time.perf_counter() - started
     if not args.quiet:
-        _out(f"{PROG}: wrote {args.output}: {n:,} pairs x {m} steps = {n * m:,} poses ({dtype.name}, {args.method}) "
-             f"in {seconds:.2f} s, {_rate(n * m, seconds)}poses/s; backend {backend_name}: {backend_desc}")
+        _out(f"{PROG}: wrote {args.output} ({', '.join(written)}): {n:,} pairs x {m} steps = {n * m:,} poses "
+             f"({dtype.name}, {args.method}) in {seconds:.2f} s, {_rate(n * m, seconds)}poses/s; "
+             f"backend {backend_name}: {backend_desc}")
     return 0
 
 
@@ -694,32 +740,24 @@ def cmd_trajectory(args) -> int:
     name = os.path.basename(src.path)
     dtype = np.dtype(args.dtype) if args.dtype else src.file_dtype
     b = src.b
-    if args.times is not None:
-        sample = _times_list(args.times)
-        per_traj = False
-        m = len(sample)
-    else:
-        m = args.steps
-        per_traj = not src.shared_times
-        sample = None
-    chunk_b = args.chunk or max(1, TARGET_CHUNK_POSES // m)
-    backend_name, backend_desc = _backend_info(args.backend, dtype, min(b, chunk_b) * m)
+    listed = _times_list(args.times) if args.times is not None else None
+    m = len(listed) if listed is not None else args.steps
+
+    def sample_times(times: np.ndarray, start: int, stop: int) -> np.ndarray:
+        """Samples start:stop for keyframe times (K,) (shared: (S,)) or (R, K) (per trajectory: (R, S))."""
+        if listed is not None:
+            return listed[start:stop]
+        return _even_times(times[..., 0], times[..., -1], m, start, stop)
+
+    shared = listed is not None or src.shared_times
+    rows, step = _chunk_shape(m, args)
+    backend_name, backend_desc = _backend_info(args.backend, dtype, min(b, rows) * step)
     members = ["q"] + (["p"] if src.has_positions else []) + (["R"] if args.matrices else []) \
         + (["omega"] if args.angular_velocity else [])
-    single = b <= chunk_b
-    # as in cmd_interpolate; per-trajectory times are one more member computed from the chunks
-    passes = 1 if (out_kind == "csv" or single) else len(members) + int(per_traj)
-    progress = _Progress(b * m * passes, _progress_enabled(args), "samples")
+    progress = _Progress(b * m, _progress_enabled(args), "samples")
 
-    def sample_times(times: np.ndarray) -> np.ndarray:
-        if sample is not None:
-            return sample.astype(np.float64)
-        if times.ndim == 1:
-            return np.linspace(float(times[0]), float(times[-1]), m)
-        return np.linspace(times[:, 0].astype(np.float64), times[:, -1].astype(np.float64), m, axis=-1)
-
-    def produce() -> Iterator[tuple[int, Any, np.ndarray | None]]:
-        for start, times, rot, pos in src.chunks(chunk_b, dtype):
+    def blocks() -> Iterator[_Block]:
+        for start, times, rot, pos in src.chunks(rows, dtype):
 
             def label(member: str, i: int) -> str:  # i: flat over this chunk's (trajectory, keyframe)
                 return f"{member}[{start + i // src.k}, {i % src.k}]"
@@ -728,48 +766,39 @@ def cmd_trajectory(args) -> int:
                 bad = _bad_row_error(name, [("p", pos.reshape(-1, 3))], "positions", label, dtype, args.scalar_first)
                 if bad:
                     raise bad
-            try:
-                q = ip.from_frames(rot, backend=args.backend) if src.kind == "frames" else rot
-                traj = ip.Trajectory(times, q, pos, method=args.method, positions=args.positions, backend=args.backend)
-                s = sample_times(times)
-                poses = traj(s)
-                omega = traj.angular_velocity(s) if args.angular_velocity else None
-            except ValueError as exc:  # the backend was resolved up front (_backend_info), so this is about the data
+
+            def refusal(exc: ValueError) -> InputError:  # the backend was resolved up front: this is the data
                 member = "q" if src.kind == "quaternions" else "frames"
                 found = _bad_row_error(name, [(member, rot.reshape((-1,) + rot.shape[2:]))], src.kind, label, dtype,
                                        args.scalar_first)
-                span = f"trajectories {start}..{start + len(rot) - 1}"
-                raise found or InputError(f"{name}: {span}: {_one_line(exc)}") from None
-            progress.update(len(rot) * m)
-            yield start, poses, omega
+                return found or InputError(f"{name}: trajectories {start}..{start + len(rot) - 1}: {_one_line(exc)}")
 
-    computed = _replayable(produce, keep=single)
+            try:
+                q = ip.from_frames(rot, backend=args.backend) if src.kind == "frames" else rot
+                traj = ip.Trajectory(times, q, pos, method=args.method, positions=args.positions, backend=args.backend)
+            except ValueError as exc:
+                raise refusal(exc) from None
+            for first_step, stop in _sample_slices(m, args):
+                s = sample_times(times, first_step, stop)
+                try:
+                    poses = traj(s)
+                    omega = traj.angular_velocity(s) if args.angular_velocity else None
+                except ValueError as exc:
+                    raise refusal(exc) from None
+                yield start, first_step, s, {key: _member(key, poses, omega, dtype, args) for key in members}
+
+    def shared_times(start: int, stop: int) -> np.ndarray:
+        return sample_times(src.times, start, stop)
+
     try:
-        with qio.atomic_output(args.output, force=args.force, inputs=[args.keys]) as f:
-            if out_kind == "npz":
-                with qio.NpzStreamWriter(f) as writer:
-                    if per_traj:
-                        writer.write_array("t", dtype, (b, m), (np.asarray(pz.t, dtype) for _, pz, _ in computed()))
-                    else:
-                        writer.write_array("t", dtype, (m,), [sample.astype(dtype) if sample is not None
-                                                              else sample_times(src.times).astype(dtype)])
-                    for key in members:
-                        writer.write_array(key, dtype, (b, m) + _MEMBER_TRAILING[key],
-                                           (_member(key, pz, om, dtype, args) for _, pz, om in computed()))
-            else:
-                cols = qio.csv_output_columns(positions=src.has_positions, matrices=args.matrices,
-                                              scalar_first=args.scalar_first, index="trajectory",
-                                              angular_velocity=args.angular_velocity)
-                writer = qio.CsvPoseWriter(f, cols, dtype)
-                for start, pz, om in computed():
-                    writer.write(start, pz.t, *(_member(key, pz, om, dtype, args) for key in members))
-                writer.close()
+        written = _write_output(args, out_kind, [args.keys], (b, m), dtype, members,
+                                shared_times if shared else None, blocks(), "trajectory", progress)
     finally:
         progress.close()
     seconds = time.perf_counter() - started
     if not args.quiet:
-        _out(f"{PROG}: wrote {args.output}: {b:,} trajectories x {m} samples = {b * m:,} poses "
-             f"({dtype.name}, {args.method}, {args.positions} positions) in {seconds:.2f} s, "
+        _out(f"{PROG}: wrote {args.output} ({', '.join(written)}): {b:,} trajectories x {m} samples = {b * m:,} "
+             f"poses ({dtype.name}, {args.method}, {args.positions} positions) in {seconds:.2f} s, "
              f"{_rate(b * m, seconds)}poses/s; backend {backend_name}: {backend_desc}")
     return 0
 

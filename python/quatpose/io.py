@@ -35,12 +35,12 @@ trajectories or (B, K) one row per trajectory, strictly increasing; ``q``
 Output formats
 --------------
 ``.npz`` (uncompressed, so it can be memory-mapped again): ``t`` (M,) (or
-(B, M) for per-trajectory times), ``q`` (N, M, 4), ``p`` (N, M, 3) when
-positions were given, ``R`` (N, M, 3, 3) rotation matrices (columns are the
+(B, M) for per-trajectory times) in float64 whatever the poses' dtype,
+``q`` (N, M, 4), ``p`` (N, M, 3) when positions were given, ``R`` (N, M, 3, 3) rotation matrices (columns are the
 rotated axes) with ``matrices=True``.  ``.csv``: one line per (pair, step):
 ``pair,step,t,q_x,q_y,q_z,q_w[,p_x,p_y,p_z][,R_00,R_01,...,R_22]``
 (``q_w`` first with ``scalar_first``; ``R_ij`` is row i, column j), written
-with round-trip precision (17 significant digits for float64, 9 for float32).
+with round-trip precision (17 significant digits for float64 and for ``t``, 9 for float32).
 
 Streaming and safety
 --------------------
@@ -54,8 +54,10 @@ Streaming and safety
 * ``allow_pickle`` is never enabled: headers are parsed without unpickling
   and an array of Python objects is refused before any of its bytes are read.
 * Output goes to a temporary file in the target's folder, written chunk by
-  chunk (each ``.npz`` member as a ``.npy`` stream), and is renamed over the
-  target only when complete; on any error or interrupt the temporary file is
+  chunk, and is renamed over the target only when complete; every member of a
+  chunk is written as it is computed (for ``.npz``: into one temporary ``.npy``
+  per member next to the target, see :class:`NpzBlockWriter`, copied into the
+  archive at the end).  On any error or interrupt the temporary files are
   removed.  An existing target is kept unless ``force=True``.
 
 Every problem with a file raises :class:`InputError` (a ``ValueError``) with a
@@ -66,8 +68,10 @@ from __future__ import annotations
 import contextlib
 import csv
 import io as _io
+import math
 import os
 import secrets
+import shutil
 import struct
 import zipfile
 import zlib
@@ -87,7 +91,7 @@ __all__ = [
     "open_keyframes",
     "atomic_output",
     "check_output_path",
-    "NpzStreamWriter",
+    "NpzBlockWriter",
     "CsvPoseWriter",
     "CSV_QUATERNION_COLUMNS",
     "CSV_FRAME_COLUMNS",
@@ -744,6 +748,28 @@ def check_output_path(path: str, *, force: bool = False, inputs: Sequence[str] =
     return path
 
 
+def _create_temporary(path: str, suffix: str, flags: int = os.O_WRONLY) -> tuple[int, str]:
+    """(fd, name) of a new hidden file ``.<name of path>.<random><suffix>`` in ``path``'s folder."""
+    folder = os.path.dirname(os.path.abspath(path))
+    base = os.path.basename(path)
+    for _ in range(100):
+        candidate = os.path.join(folder, f".{base}.{secrets.token_hex(4)}{suffix}")
+        try:
+            return os.open(candidate, flags | os.O_CREAT | os.O_EXCL, 0o666), candidate
+        except FileExistsError:
+            continue
+        except PermissionError:
+            raise InputError(f"output folder is not writable: {folder}") from None
+        except OSError as exc:
+            raise InputError(f"cannot create a file in {folder}: {exc.strerror or exc}") from None
+    raise InputError(f"cannot create a temporary file in {folder}")
+
+
+def _remove(name: str) -> None:
+    with contextlib.suppress(OSError):
+        os.unlink(name)
+
+
 @contextlib.contextmanager
 def atomic_output(path: str, *, force: bool = False, inputs: Sequence[str] = ()):
     """Yield a binary file object on a temporary file next to ``path``; rename it over ``path`` on success.
@@ -753,24 +779,7 @@ def atomic_output(path: str, *, force: bool = False, inputs: Sequence[str] = ())
     the umask), not ``mkstemp``'s 0600.
     """
     path = check_output_path(path, force=force, inputs=inputs)
-    folder = os.path.dirname(os.path.abspath(path))
-    base = os.path.basename(path)
-    tmp = None
-    fd = -1
-    for _ in range(100):
-        candidate = os.path.join(folder, f".{base}.{secrets.token_hex(4)}.tmp")
-        try:
-            fd = os.open(candidate, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-        except FileExistsError:
-            continue
-        except PermissionError:
-            raise InputError(f"output folder is not writable: {folder}") from None
-        except OSError as exc:
-            raise InputError(f"cannot create a file in {folder}: {exc.strerror or exc}") from None
-        tmp = candidate
-        break
-    if tmp is None:
-        raise InputError(f"cannot create a temporary file in {folder}")
+    fd, tmp = _create_temporary(path, ".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
             fd = -1
@@ -787,8 +796,7 @@ def atomic_output(path: str, *, force: bool = False, inputs: Sequence[str] = ())
             with contextlib.suppress(OSError):
                 os.close(fd)
         if tmp is not None:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
+            _remove(tmp)
 
 
 def _npy_header(dtype: np.dtype, shape: tuple[int, ...]) -> bytes:
@@ -802,39 +810,84 @@ def _npy_header(dtype: np.dtype, shape: tuple[int, ...]) -> bytes:
     return buf.getvalue()
 
 
-class NpzStreamWriter:
-    """Write an uncompressed ``.npz`` member by member, each as a ``.npy`` stream of row chunks.
+class NpzBlockWriter:
+    """Write an uncompressed ``.npz`` whose members arrive as blocks, all members of a chunk at once.
 
-    >>> with open("out.npz", "wb") as f, NpzStreamWriter(f) as w:
-    ...     w.write_array("q", np.float64, (n, m, 4), chunks)   # doctest: +SKIP
+    Each member is a temporary ``.npy`` file next to ``path`` (``.<name>.<random>.<key>.npy.tmp``),
+    written in place block by block; :meth:`finish` copies them into the ``.npz`` (stored, so it can be
+    memory-mapped again) and removes each as soon as it is copied, :meth:`close` removes whatever is
+    left.  Plain file writes, not ``np.lib.format.open_memmap``: the dirty pages of a memory map count
+    towards the process's resident memory until the kernel writes them back, so a map grows the peak
+    RSS with the size of the output (bench/README.md, "Memory of the command line").
+
+    >>> with atomic_output("out.npz") as f, NpzBlockWriter("out.npz", {"q": (np.float64, (n, m, 4))}) as w:
+    ...     w.write("q", (row, step), block)   # doctest: +SKIP
+    ...     w.finish(f)
     """
 
-    def __init__(self, fileobj):
-        self._zf = zipfile.ZipFile(fileobj, "w", compression=zipfile.ZIP_STORED, allowZip64=True)
+    def __init__(self, path: str, members: dict[str, tuple[Any, tuple[int, ...]]]):
+        self._members: dict[str, tuple[np.dtype, tuple[int, ...], int]] = {}  # key -> dtype, shape, data offset
+        self._files: dict[str, tuple[Any, str]] = {}  # key -> (file object, temporary name)
+        self._written: dict[str, int] = {}
+        try:
+            for key, (dtype, shape) in members.items():
+                dtype, shape = np.dtype(dtype), tuple(int(s) for s in shape)
+                fd, name = _create_temporary(path, f".{key}.npy.tmp", os.O_RDWR)
+                f = os.fdopen(fd, "w+b")
+                self._files[key] = (f, name)
+                header = _npy_header(dtype, shape)
+                f.write(header)
+                self._members[key] = (dtype, shape, len(header))
+                self._written[key] = 0
+        except BaseException:
+            self.close()
+            raise
 
-    def write_array(self, key: str, dtype: Any, shape: tuple[int, ...], chunks: Iterable[np.ndarray]) -> None:
-        """Member ``key`` of ``shape``; ``chunks`` yields consecutive row blocks ``(k,) + shape[1:]``."""
-        dtype = np.dtype(dtype)
-        shape = tuple(int(s) for s in shape)
-        rows = 0
-        with self._zf.open(key + ".npy", "w", force_zip64=True) as f:
-            f.write(_npy_header(dtype, shape))
-            for chunk in chunks:
-                chunk = np.ascontiguousarray(chunk, dtype=dtype)
-                if chunk.shape[1:] != shape[1:]:
-                    raise RuntimeError(f"internal error: chunk of {key!r} has shape {chunk.shape}, expected (k,) + {shape[1:]}")
-                rows += chunk.shape[0]
-                if rows > shape[0]:
-                    raise RuntimeError(f"internal error: more rows of {key!r} than its shape {shape}")
-                if chunk.size:
-                    f.write(memoryview(chunk).cast("B"))
-        if rows != shape[0]:
-            raise RuntimeError(f"internal error: {rows} rows of {key!r} written, its shape says {shape[0]}")
+    def write(self, key: str, start: tuple[int, ...], block: np.ndarray) -> None:
+        """Member ``key``'s elements ``[start[0]:start[0] + block.shape[0], start[1]:..., ...]`` (axes
+        after ``start`` from 0) are ``block``, cast to the member's dtype."""
+        dtype, shape, data_offset = self._members[key]
+        block = np.ascontiguousarray(block, dtype=dtype)
+        first = tuple(start) + (0,) * (len(shape) - len(start))
+        if block.ndim != len(shape) or any(a + b > s for a, b, s in zip(first, block.shape, shape)):
+            raise RuntimeError(f"internal error: block {block.shape} at {first} does not fit {key!r} {shape}")
+        if block.size == 0:
+            return
+        # Runs of consecutive elements: the block's sub-arrays below the last axis it does not span fully.
+        partial = [a for a in range(len(shape)) if block.shape[a] != shape[a]]
+        split = partial[-1] if partial else 0
+        runs = block.reshape((-1,) + block.shape[split:])
+        f = self._files[key][0]
+        for i, lead in enumerate(np.ndindex(block.shape[:split])):
+            index = tuple(a + b for a, b in zip(first, lead)) + first[split:]
+            f.seek(data_offset + int(np.ravel_multi_index(index, shape)) * dtype.itemsize)
+            f.write(memoryview(runs[i]).cast("B"))
+        self._written[key] += block.size
+
+    def finish(self, fileobj) -> None:
+        """Copy every member (each must be complete) into the ``.npz`` written to ``fileobj``."""
+        for key, (_, shape, _) in self._members.items():
+            if self._written[key] != math.prod(shape):
+                raise RuntimeError(f"internal error: {self._written[key]} elements of {key!r} written, "
+                                   f"its shape {shape} holds {math.prod(shape)}")
+        with zipfile.ZipFile(fileobj, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
+            for key in self._members:
+                f, name = self._files[key]
+                with zf.open(key + ".npy", "w", force_zip64=True) as member:
+                    f.seek(0)
+                    shutil.copyfileobj(f, member, 1 << 20)
+                f.close()
+                _remove(name)
+                del self._files[key]
 
     def close(self) -> None:
-        self._zf.close()
+        for f, name in self._files.values():
+            with contextlib.suppress(OSError):
+                f.close()
+            _remove(name)
+        self._files.clear()
 
-    def __enter__(self) -> "NpzStreamWriter":
+    def __enter__(self) -> "NpzBlockWriter":
         return self
 
     def __exit__(self, *exc) -> None:
@@ -862,15 +915,16 @@ class CsvPoseWriter:
         self._f = _io.TextIOWrapper(fileobj, encoding="utf-8", newline="\n", write_through=False)
         self._f.write(",".join(columns) + "\n")
         digits = 9 if np.dtype(dtype) == np.float32 else 17
-        self._fmt = ["%d", "%d"] + [f"%.{digits}g"] * (len(columns) - 2)
+        self._fmt = ["%d", "%d", "%.17g"] + [f"%.{digits}g"] * (len(columns) - 3)  # times are float64
 
-    def write(self, first: int, t: np.ndarray, q: np.ndarray, *extra: np.ndarray | None) -> None:
-        """Rows for items ``first .. first+n-1``: ``t`` (M,) or (n, M), ``q`` (n, M, 4), extras (n, M, ...)."""
+    def write(self, first: int, t: np.ndarray, q: np.ndarray, *extra: np.ndarray | None, first_step: int = 0) -> None:
+        """Rows for items ``first .. first+n-1``, steps ``first_step ..``: ``t`` (M,) or (n, M), ``q`` (n, M, 4),
+        extras (n, M, ...)."""
         n, m = q.shape[:2]
         if n == 0 or m == 0:
             return
         index = np.repeat(np.arange(first, first + n, dtype=np.float64), m)
-        step = np.tile(np.arange(m, dtype=np.float64), n)
+        step = np.tile(np.arange(first_step, first_step + m, dtype=np.float64), n)
         tt = np.broadcast_to(np.asarray(t, dtype=np.float64), (n, m)).reshape(-1)
         parts = [index[:, None], step[:, None], tt[:, None], q.reshape(n * m, -1).astype(np.float64)]
         parts += [e.reshape(n * m, -1).astype(np.float64) for e in extra if e is not None]
