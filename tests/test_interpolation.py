@@ -654,3 +654,5 @@ def test_messages_show_plain_numbers():
         interpolate(q[:2], q[2:4], t=np.array([0.5, np.inf], np.float32))
     with pytest.raises(TypeError, match=r"got float64 2\.5\.$"):
         interpolate(q[:2], q[2:4], np.float64(2.5))
+    with pytest.raises(ValueError, match=r"^Unknown `method` 'cubic'; expected"):
+        interpolate(q[:2], q[2:4], 3, method=np.str_("cubic"))

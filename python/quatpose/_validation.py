@@ -42,13 +42,15 @@ def _shape_str(shape: Sequence[int]) -> str:
 
 
 def plain_repr(value: Any) -> str:
-    """``repr(value)``, but a NumPy scalar as the plain number a user writes (``1305031105.498583``,
-    ``nan``, ``77``, ``True``; a float32 with the shortest digits that identify it), never NumPy 2's
-    ``np.float64(1305031105.498583)``."""
+    """``repr(value)``, but a NumPy scalar as the plain value a user writes (``1305031105.498583``,
+    ``nan``, ``77``, ``True``, ``'x'``; a float32 with the shortest digits that identify it), never
+    NumPy 2's ``np.float64(1305031105.498583)``."""
     if isinstance(value, np.ndarray) and value.ndim == 0:
         value = value[()]
     if isinstance(value, (np.number, np.bool_)):
         return str(value)
+    if isinstance(value, np.generic):
+        return repr(value.item())
     return repr(value)
 
 

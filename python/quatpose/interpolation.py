@@ -214,7 +214,7 @@ def _steps_or_times(steps: Any, t: Any) -> np.ndarray:
 def _method(name: str, value: Any, allowed: tuple[str, ...]) -> str:
     if not isinstance(value, str) or value not in allowed:
         listing = ", ".join(repr(m) for m in allowed)
-        raise ValueError(f"Unknown `{name}` {value!r}; expected one of {listing}.")
+        raise ValueError(f"Unknown `{name}` {v.plain_repr(value)}; expected one of {listing}.")
     return value
 
 
