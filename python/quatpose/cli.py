@@ -248,7 +248,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--backend", default="auto", metavar="B",
                        help="auto (default), numpy, warp, opencl, drjit, optionally with :device")
         p.add_argument("--dtype", choices=("float32", "float64"), default=None,
-                       help="compute and output dtype (default: the input's; float64 for CSV)")
+                       help="compute and output dtype of the poses, t stays float64 (default: the input's; "
+                            "float64 for CSV)")
         p.add_argument("--scalar-first", action="store_true", help="quaternions are (w, x, y, z) in and out")
         p.add_argument("--matrices", action="store_true", help="also write the rotation matrices R")
         p.add_argument("--force", action="store_true", help="overwrite OUT if it exists")
