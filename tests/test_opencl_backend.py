@@ -1,5 +1,5 @@
 """OpenCL-specific tests of quatpose._backends.opencl: device selection, build failures,
-caches, BadInput indices, the GPU (one element per work-item, copy in/out) layout.
+caches, BadInput indices, the GPU layout (one element per work-item, copy in/out) on this device.
 
 The op-by-op accuracy is the conformance suite's job; here only what is particular to
 this backend.  Everything skips when no working OpenCL device is there (fails under CI).
@@ -234,25 +234,48 @@ def test_large_grids_with_streaming_stores(dev, m):
         assert np.isfinite(got[good]).all()
 
 
-def test_gpu_layout_on_this_device(dev):
-    """One element per work-item and copy-in/copy-out buffers, as on a GPU."""
-    gpu_like = ob.OpenCLDevice(dev.platform_index, dev.device_index, dev.platform, dev.device, vector_width=1)
-    gpu_like.zero_copy = False
-    assert gpu_like.vector_width(np.float32) == 1 and "VW=1" in gpu_like.build_options(np.float32)
+@pytest.fixture(scope="module")
+def gpu_like(dev):
+    """The tests' device in the GPU layout (one element per work-item, copy-in/copy-out buffers)."""
+    return ob.open_device(f"{dev.platform_index}:{dev.device_index},{ob.GPU_LAYOUT}")
+
+
+def test_gpu_layout_option(dev, gpu_like, monkeypatch):
+    assert gpu_like.device == dev.device and gpu_like.gpu_layout and not gpu_like.zero_copy
+    assert gpu_like.vector_width(np.float32) == gpu_like.vector_width(np.float64) == 1
+    assert "VW=1" in gpu_like.build_options(np.float32)
+    assert gpu_like.local_size(1) == min(256, int(dev.device.max_work_group_size))
+    assert ("GPU layout" in ob.describe(gpu_like)) == dev.is_cpu
+    assert dev.gpu_layout == (not dev.is_cpu)
+    assert ob.open_device(ob.GPU_LAYOUT).gpu_layout  # the default device
+    monkeypatch.setenv(ob.ENV_DEVICE, f"{dev.platform_index}:{dev.device_index}, {ob.GPU_LAYOUT}")
+    assert ob.open_device(None).gpu_layout
+    with pytest.raises(BackendUnavailable, match=r"unknown OpenCL device option 'layout=cpu'.*'layout=gpu'"):
+        ob.open_device("0:0,layout=cpu")
+
+
+@pytest.mark.parametrize("n", [1, 255, 256, 257, 1001])
+def test_gpu_layout_partial_groups(gpu_like, n):
+    """Batches around the work-group size: the range rounded up past the batch, work-items past it idle."""
+    local = gpu_like.local_size(n)
     for dt in _dtypes(gpu_like):
         tol = 1e-6 if dt == np.float32 else 1e-12
-        q0, q1 = _rand_q(1001, dt, 1), _rand_q(1001, dt, 2)
-        t = np.random.default_rng(0).uniform(-0.5, 1.5, 1001).astype(dt)
+        q0, q1 = _rand_q(n, dt, 1), _rand_q(n, dt, 2)
+        t = np.random.default_rng(0).uniform(-0.5, 1.5, n).astype(dt)
         up = lambda x: x.astype(np.float64)  # noqa: E731
         np.testing.assert_allclose(ob.slerp(gpu_like, q0, q1, t), R.slerp(None, up(q0), up(q1), up(t)), atol=tol, rtol=0)
         np.testing.assert_allclose(ob.to_euler(gpu_like, q0, "ZXZ"), R.to_euler(None, up(q0), "ZXZ"), atol=10 * tol,
                                    rtol=0)
-        grid = ob.slerp_grid(gpu_like, q0[:9].copy(), q1[:9].copy(), t[:13].copy())
-        np.testing.assert_allclose(grid, R.slerp_grid(None, up(q0[:9]), up(q1[:9]), up(t[:13])), atol=tol, rtol=0)
-        q0[5] = np.nan
+        m = local // 8 + 1  # grids of n * m outputs, also past a group's end
+        grid = ob.slerp_grid(gpu_like, q0, q1, t[:m].copy())
+        np.testing.assert_allclose(grid, R.slerp_grid(None, up(q0), up(q1), up(t[:m])), atol=tol, rtol=0)
+        q0[n - 1] = np.nan
         with pytest.raises(BadInput) as info:
             ob.nlerp(gpu_like, q0, q1, t, check=True)
-        assert info.value.index == 5
+        assert info.value.index == n - 1
+        with pytest.raises(BadInput) as info:
+            ob.slerp_grid(gpu_like, q0, q1, t[:m].copy(), check=True)
+        assert info.value.index == n - 1
 
 
 def test_slerp_ends_are_the_units_bit_for_bit(dev):

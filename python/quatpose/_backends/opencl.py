@@ -10,16 +10,22 @@ cannot widen code its early SLP pass has already partly vectorized), 1 on GPUs.
 
 Devices: ``open_device(spec)`` with ``spec`` ``"P:D"`` (platform and device
 indices, as ``clinfo -l`` lists them) or a case-insensitive substring of the
-platform or device name; ``None`` reads ``QUATPOSE_OPENCL_DEVICE`` (same forms)
-and otherwise takes the first device, GPUs before CPUs, on which a test build of
-the real program succeeds.  Devices whose build fails are skipped and the reason
-kept for the error message (the pip wheel's bundled PoCL, for one, fails every
-build on some CPUs with ``unknown target CPU 'generic'``).
+platform or device name, optionally followed by ``",layout=gpu"`` (or that
+option alone, for the default device); ``None`` reads ``QUATPOSE_OPENCL_DEVICE``
+(same forms) and otherwise takes the first device, GPUs before CPUs, on which a
+test build of the real program succeeds.  Devices whose build fails are skipped
+and the reason kept for the error message (the pip wheel's bundled PoCL, for
+one, fails every build on some CPUs with ``unknown target CPU 'generic'``).
 
-Data: on CPU devices the NumPy inputs are wrapped in ``USE_HOST_PTR`` buffers
-and the kernel writes straight into the NumPy result (zero copy; the buffer is
-mapped once after the launch so the result is visible as OpenCL requires); on
-GPUs the inputs are copied in and the result copied out.  The maps, copies and
+Layouts: GPUs get the *GPU layout*: ``VW=1``, work-groups of 256 work-items,
+and the inputs copied in and the result copied out.  CPUs get the vector width
+above, PoCL-sized work-groups and zero-copy buffers: the NumPy inputs are
+wrapped in ``USE_HOST_PTR`` buffers and the kernel writes straight into the
+NumPy result (the buffer is mapped once after the launch so the result is
+visible as OpenCL requires).  ``layout=gpu`` gives a CPU device the GPU layout,
+so that the GPU path (the scalar kernels, the range rounded up past the batch,
+the copies) runs where no GPU is: the conformance suite runs it on PoCL
+(``backend="opencl:layout=gpu"``).  The maps, copies and
 the bad-index read are enqueued without blocking and waited for by one
 ``finish``.  Large NumPy results come from :mod:`._pool`, which recycles the
 memory of results the caller has dropped: in a VM the first touch of fresh
@@ -55,7 +61,10 @@ __all__ = ["NAME", "open_device", "describe", "supports_dtype", "BuildError", "O
 NAME = "opencl"
 
 ENV_DEVICE = "QUATPOSE_OPENCL_DEVICE"
-"""Environment variable naming the default device: ``"P:D"`` or a name substring."""
+"""Environment variable naming the default device: ``"P:D"`` or a name substring (``,layout=gpu`` allowed)."""
+
+GPU_LAYOUT = "layout=gpu"
+"""The device option that gives any device the GPU layout (see the module docstring)."""
 
 INSTALL_FIX = (
     "install Debian's pocl-opencl-icd (apt-get install pocl-opencl-icd) or your GPU vendor's OpenCL ICD"
@@ -143,6 +152,18 @@ def _blocks(vw: int) -> _Blocks:
     return _Blocks(32, 2, 8) if vw > 1 else _Blocks(1, 1, 1)
 
 
+def program_options(dtype, vw: int, *, correctly_rounded_divide_sqrt: bool) -> list[str]:
+    """The options quatpose.cl is built with for ``dtype`` and ``VW=vw``, but for ``-I`` the kernel folder
+    (``correctly_rounded_divide_sqrt``: the device reports it for float, so the build asks for it)."""
+    real = "double" if np.dtype(dtype) == np.float64 else "float"
+    options = ["-D", f"REAL={real}", "-D", f"VW={vw}", *_blocks(vw).options()]
+    if real == "float":
+        options.append("-cl-single-precision-constant")  # unsuffixed literals are float
+    if correctly_rounded_divide_sqrt:
+        options.append("-cl-fp32-correctly-rounded-divide-sqrt")
+    return options
+
+
 # --------------------------------------------------------------------------------------
 # devices
 
@@ -163,7 +184,7 @@ class OpenCLDevice:
     """One OpenCL device with its context, queue, lock, and program / kernel caches."""
 
     def __init__(self, platform_index: int, device_index: int, platform: cl.Platform, device: cl.Device,
-                 vector_width: int | None = None, context: cl.Context | None = None):
+                 gpu_layout: bool = False, context: cl.Context | None = None):
         self.platform_index = platform_index
         self.device_index = device_index
         self.platform = platform
@@ -173,9 +194,10 @@ class OpenCLDevice:
         self.lock = threading.RLock()
         self.is_cpu = bool(device.type & cl.device_type.CPU)
         self.fp64 = _has_fp64(device)
-        # CPU: zero-copy host buffers; elsewhere copy in and out
-        self.zero_copy = self.is_cpu
-        self._vector_width = vector_width
+        # every device but a CPU has the GPU layout (a CPU when asked, see GPU_LAYOUT)
+        self.gpu_layout = gpu_layout or not self.is_cpu
+        # CPU layout: zero-copy host buffers; GPU layout: copy in and out
+        self.zero_copy = not self.gpu_layout
         self._programs: dict[np.dtype, cl.Program] = {}
         self._kernels: dict[tuple[np.dtype, str], cl.Kernel] = {}
         self.builds = 0  # number of programs built (tests check the cache)
@@ -183,10 +205,8 @@ class OpenCLDevice:
 
     # ---- build configuration
     def vector_width(self, dtype) -> int:
-        """Batch elements per work-item: the native SIMD width on CPUs, 1 elsewhere."""
-        if self._vector_width is not None:
-            return self._vector_width
-        if not self.is_cpu:
+        """Batch elements per work-item: the native SIMD width on CPUs, 1 in the GPU layout."""
+        if self.gpu_layout:
             return 1
         if np.dtype(dtype) == np.float64:
             native = self.device.native_vector_width_double or self.device.preferred_vector_width_double
@@ -198,17 +218,10 @@ class OpenCLDevice:
         return 1
 
     def build_options(self, dtype) -> list[str]:
-        dtype = np.dtype(dtype)
-        real = "double" if dtype == np.float64 else "float"
         folder = kernel_dir()
-        vw = self.vector_width(dtype)
-        options = ["-D", f"REAL={real}", "-D", f"VW={vw}", *_blocks(vw).options(),
-                   "-I", f'"{folder}"' if any(c.isspace() for c in folder) else folder]
-        if real == "float":
-            options.append("-cl-single-precision-constant")  # unsuffixed literals are float
-        if self.device.single_fp_config & cl.device_fp_config.CORRECTLY_ROUNDED_DIVIDE_SQRT:
-            options.append("-cl-fp32-correctly-rounded-divide-sqrt")
-        return options
+        rounded = bool(self.device.single_fp_config & cl.device_fp_config.CORRECTLY_ROUNDED_DIVIDE_SQRT)
+        return [*program_options(dtype, self.vector_width(dtype), correctly_rounded_divide_sqrt=rounded),
+                "-I", f'"{folder}"' if any(c.isspace() for c in folder) else folder]
 
     def program(self, dtype) -> cl.Program:
         dtype = np.dtype(dtype)
@@ -235,12 +248,12 @@ class OpenCLDevice:
     def local_size(self, items: int, kernel: cl.Kernel | None = None) -> int:
         """Work-items per group for a launch of ``items`` work-items.
 
-        CPUs: 16 work-items (each VW elements wide; measured best for slerp with PoCL on
-        2 AVX-512 cores, 4 and 64 are slower), fewer (4, then 1) when that would leave
+        CPU layout: 16 work-items (each VW elements wide; measured best for slerp with PoCL
+        on 2 AVX-512 cores, 4 and 64 are slower), fewer (4, then 1) when that would leave
         fewer than 4 groups per compute unit.  Only these three sizes, since PoCL compiles
-        a kernel once per local size.  GPUs: 256, capped by the kernel's limit.
+        a kernel once per local size.  GPU layout: 256, capped by the kernel's limit.
         """
-        if self.is_cpu:
+        if not self.gpu_layout:
             units = max(1, int(self.device.max_compute_units))
             for size in (16, 4):
                 if items >= size * 4 * units:
@@ -337,17 +350,33 @@ def _select(spec: str, found):
     return [e for e in found if needle in e[3].name.lower() or needle in e[2].name.lower()]
 
 
-def open_device(spec: str | None = None, *, vector_width: int | None = None) -> OpenCLDevice:
+def _split_spec(spec: str, origin: str) -> tuple[str | None, bool]:
+    """``"0:1,layout=gpu"`` -> ``("0:1", True)``: the device selector (None: the default) and the layout option."""
+    selector, *options = (part.strip() for part in spec.split(","))
+    if selector == GPU_LAYOUT:
+        selector, options = "", [selector, *options]
+    unknown = [option for option in options if option != GPU_LAYOUT]
+    if unknown:
+        raise BackendUnavailable(
+            f"unknown OpenCL device option {unknown[0]!r} in {spec!r} (from {origin}); the one option is "
+            f"{GPU_LAYOUT!r}, as in 'opencl:0:0,{GPU_LAYOUT}' or 'opencl:{GPU_LAYOUT}'"
+        )
+    return selector or None, bool(options)
+
+
+def open_device(spec: str | None = None) -> OpenCLDevice:
     """Open an OpenCL device (see the module docstring for ``spec``).
 
     Raises :class:`BackendUnavailable` saying what was tried and how to fix it.
-    ``vector_width`` overrides the elements per work-item (tests use 1, the GPU layout).
     """
     origin = "spec"
     if spec is None:
         env = os.environ.get(ENV_DEVICE, "").strip()
         if env:
             spec, origin = env, f"${ENV_DEVICE}"
+    gpu_layout = False
+    if spec is not None:
+        spec, gpu_layout = _split_spec(spec, origin)
     found, problems = _enumerate()
     if spec is not None:
         candidates = _select(spec, found)
@@ -363,7 +392,7 @@ def open_device(spec: str | None = None, *, vector_width: int | None = None) -> 
     for entry in candidates:
         p_index, d_index, platform, device = entry
         try:
-            opened = OpenCLDevice(p_index, d_index, platform, device, vector_width=vector_width)
+            opened = OpenCLDevice(p_index, d_index, platform, device, gpu_layout=gpu_layout)
             opened.program(np.float32)  # the test build: the real program
             opened.skipped = tried
             return opened
@@ -399,9 +428,10 @@ def device_for(context: cl.Context, device: cl.Device) -> OpenCLDevice:
 def describe(device: OpenCLDevice) -> str:
     version = device.platform.version.split(",")[0].split()
     version = " ".join(version)
+    kind = _type_name(device.device) + (", GPU layout" if device.is_cpu and device.gpu_layout else "")
     return (
         f"{device.platform.name.strip()} ({version}), {device.device.name.strip()} "
-        f"({_type_name(device.device)}), fp64 {'yes' if device.fp64 else 'no'}"
+        f"({kind}), fp64 {'yes' if device.fp64 else 'no'}"
     )
 
 
