@@ -3,7 +3,10 @@
 A backend that cannot run here is skipped with the reason; under CI (``CI`` set
 in the environment) it fails instead, because CI installs everything the
 kernel backends need and a silent skip would hide a broken install.  GPU
-devices (``gpu=True``) are skipped everywhere when missing: CI has none.
+devices (``gpu=True``) are skipped when missing, CI included (it has none),
+except under ``QUATPOSE_TEST_GPU=1`` (``bash run.sh gpu``), where the
+conformance suite runs on the CUDA devices instead (:data:`GPU_TARGETS`) and a
+missing one fails.
 
 Every test file skips through these helpers (:func:`backend_or_skip` for a
 backend, a device or a backend's dtype; :func:`runnable_kernel_backends` where a
@@ -27,6 +30,13 @@ KERNEL_BACKENDS = ("warp", "opencl", "drjit")
 ALL_BACKENDS = ("numpy",) + KERNEL_BACKENDS
 DTYPES = (np.float32, np.float64)
 REQUIRE_ALL = bool(os.environ.get("CI"))
+REQUIRE_GPU = bool(os.environ.get("QUATPOSE_TEST_GPU"))
+
+CONFORMANCE_TARGETS = (*KERNEL_BACKENDS, "opencl:layout=gpu")
+"""What the conformance suite runs on: each kernel backend on its default device, and OpenCL in
+the GPU layout (one element per work-item, copied buffers; on PoCL where there is no GPU)."""
+GPU_TARGETS = ("warp:cuda", "drjit:cuda", "opencl:nvidia")
+"""What it runs on under QUATPOSE_TEST_GPU=1: the CUDA devices of each backend."""
 
 _HYPOTHESIS_DEFAULTS = settings.get_profile("default")  # not whatever profile hypothesis loaded on import
 HYPOTHESIS_PROFILES = {
@@ -48,8 +58,9 @@ def hypothesis_profile(environ) -> str:
 
 
 def _cannot_run(message: str, gpu: bool = False):
-    """Skip with ``message``, or fail under CI (unless the missing piece is a GPU)."""
-    if REQUIRE_ALL and not gpu:
+    """Skip with ``message``, or fail under CI (unless the missing piece is a GPU) and, for a GPU,
+    under QUATPOSE_TEST_GPU."""
+    if (REQUIRE_ALL and not gpu) or (REQUIRE_GPU and gpu):
         pytest.fail(message)
     pytest.skip(message)
 

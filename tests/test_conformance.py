@@ -1,6 +1,10 @@
 """The conformance suite: every op on every kernel backend and dtype against the NumPy reference.
 
-Test ids read ``test_slerp[opencl-float32]``.  Inputs are 10⁵ random elements
+Test ids read ``test_slerp[opencl-float32]``; ``opencl-gpu-layout`` is OpenCL in the
+GPU layout (``"opencl:layout=gpu"``: one element per work-item, copied buffers) on
+the default device, PoCL in CI; under ``QUATPOSE_TEST_GPU=1`` (``bash run.sh gpu``)
+the suite runs on the CUDA devices instead (``warp-cuda``, ``drjit-cuda``,
+``opencl-nvidia``; support.GPU_TARGETS).  Inputs are 10⁵ random elements
 plus the whole edge corpus of ``quatpose._edge_cases``.  The reference runs in
 float64 on the very inputs the backend saw (float32 inputs upcast), so the
 measured error is the backend's alone.  The bar: float64 max abs error

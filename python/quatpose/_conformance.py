@@ -9,6 +9,7 @@ error measured is the backend's alone.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -207,17 +208,32 @@ class Measurement:
         return int(np.argmax(self.error))
 
 
-def measure(name: str, backend: str, dtype, n_random: int = N_RANDOM) -> Measurement:
-    """Run case ``name`` on ``backend`` in ``dtype`` and measure it against the float64 reference."""
+@functools.lru_cache(maxsize=2)
+def _reference(name: str, dtype: np.dtype, n_random: int) -> tuple[tuple, object]:
+    """Case ``name``'s inputs in ``dtype``, upcast to float64, and the reference's outputs on them (read-only).
+
+    They are the same for every backend, and the suite and bench/accuracy.py take the backends
+    of one case one after the other: the two dtypes of the case being measured are kept.
+    """
     case = CASES[name]
-    dtype = np.dtype(dtype)
     rng = np.random.default_rng(sum(map(ord, name)))  # fixed per case, independent of hash seeds
     inputs = tuple(np.asarray(a).astype(dtype) for a in case.make(rng, n_random))
     if case.keep is not None:
         rows = case.keep(inputs)
         inputs = tuple(a[rows] for a in inputs)
     upcast = tuple(a.astype(np.float64) for a in inputs)
-    got = case.call(inputs, backend)
     want = case.call(upcast, "numpy")
+    for a in (*upcast, *(want if isinstance(want, tuple) else (want,))):
+        a.flags.writeable = False
+    return upcast, want
+
+
+def measure(name: str, backend: str, dtype, n_random: int = N_RANDOM) -> Measurement:
+    """Run case ``name`` on ``backend`` in ``dtype`` and measure it against the float64 reference."""
+    case = CASES[name]
+    dtype = np.dtype(dtype)
+    upcast, want = _reference(name, dtype, n_random)
+    inputs = tuple(a.astype(dtype) for a in upcast)  # exact: fresh, writable arrays of the case's values
+    got = case.call(inputs, backend)
     outputs = got if isinstance(got, tuple) else (got,)
     return Measurement(name, backend, dtype, case.error(upcast, got, want), outputs, upcast)
