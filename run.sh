@@ -4,6 +4,9 @@
 #   bash run.sh test [ARGS]   the whole test suite (pytest)
 #   bash run.sh bench [ARGS]  the benchmark harness
 #   bash run.sh versions      what the tests run with (CI prints it before the tests)
+#   bash run.sh gpu [ARGS]    on a machine with an NVIDIA GPU: the conformance suite on the CUDA
+#                             devices of Warp, Dr.Jit and OpenCL, then `bench --gpu` [with ARGS]
+#                             into bench/results/gpu-<GPU>.{json,md,png} (see bench/README.md)
 # Set-up: Debian's PoCL (the OpenCL driver for the CPU) and libLLVM (Dr.Jit's CPU backend) when
 # missing and we are root, for `test` a clang with the nvptx target (tests/test_gpu_builds.py), then
 # a virtual environment in .venv with the package and its test extras.
@@ -79,12 +82,76 @@ ensure_venv() {
   fi
 }
 
+# ---- bash run.sh gpu: everything within GPU_BUDGET_S seconds of the start (set-up included)
+GPU_BUDGET_S=480
+GPU_TEST_LIMIT_S=200
+GPU_BENCH_OPS=slerp,slerp_grid,multiply,rotate,to_matrix
+
+as_root() {
+  if [ "$(id -u)" -eq 0 ]; then "$@"
+  elif command -v sudo >/dev/null 2>&1 && sudo -n true 2>/dev/null; then sudo -n "$@"
+  else return 1
+  fi
+}
+
+require_nvidia_gpu() {
+  if ! command -v nvidia-smi >/dev/null 2>&1 || ! nvidia-smi -L >/dev/null 2>&1; then
+    say "no NVIDIA GPU here: 'nvidia-smi -L' lists none (or nvidia-smi is missing); 'run.sh gpu' needs a GPU and its driver"
+    exit 1
+  fi
+  nvidia-smi -L >&2
+}
+
+# NVIDIA's OpenCL driver, libnvidia-opencl.so.1, comes with the GPU driver (in a container with
+# NVIDIA_DRIVER_CAPABILITIES including compute), but containers often lack its ICD file, through
+# which every OpenCL loader (pyopencl's included) finds it.
+register_nvidia_opencl() {
+  grep -qs libnvidia-opencl /etc/OpenCL/vendors/*.icd && return 0
+  if ! ldconfig -p 2>/dev/null | grep 'libnvidia-opencl\.so\.1' >/dev/null; then
+    say "NVIDIA's OpenCL driver (libnvidia-opencl.so.1) is missing, so the opencl:nvidia cases will fail: install the driver's OpenCL part (Debian: nvidia-opencl-icd; containers: NVIDIA_DRIVER_CAPABILITIES=compute,utility)"
+    return 0
+  fi
+  if as_root sh -c 'mkdir -p /etc/OpenCL/vendors && echo libnvidia-opencl.so.1 > /etc/OpenCL/vendors/nvidia.icd'; then
+    say "registered NVIDIA's OpenCL driver: /etc/OpenCL/vendors/nvidia.icd"
+  else
+    say "not root: cannot write /etc/OpenCL/vendors/nvidia.icd (one line: libnvidia-opencl.so.1), so the opencl:nvidia cases will fail"
+  fi
+}
+
+# The conformance suite on the CUDA devices, then the GPU benchmark (run even when a test failed:
+# its numbers are wanted either way); each failure is said, and makes the exit status 1.
+run_gpu() {
+  local status=0 rc=0
+  say "conformance suite on warp:cuda, drjit:cuda and opencl:nvidia (at most $GPU_TEST_LIMIT_S s)"
+  QUATPOSE_TEST_GPU=1 timeout -k 30 "$GPU_TEST_LIMIT_S" "$VENV/bin/python" -m pytest -q -p no:randomly \
+    tests/test_conformance.py || rc=$?
+  if [ $rc -ne 0 ]; then
+    status=1
+    say "the conformance suite FAILED on the GPU (exit status $rc$([ $rc -eq 124 ] && echo ', time limit')); running the benchmark anyway"
+  fi
+  say "$SECONDS s so far"
+  local left=$((GPU_BUDGET_S - SECONDS - 10))
+  [ $left -lt 120 ] && left=120
+  say "bench --gpu --ops $GPU_BENCH_OPS (at most $left s) into bench/results/"
+  rc=0
+  timeout -s INT -k 60 "$left" "$VENV/bin/python" bench/run_bench.py --gpu --ops "$GPU_BENCH_OPS" --max-call-s 0.5 \
+    --out bench/results "$@" || rc=$?
+  case $rc in
+    0) ;;
+    124) status=1; say "bench --gpu reached its $left s limit: what it wrote is partial (\"interrupted\": true)" ;;
+    *) status=1; say "bench --gpu FAILED (exit status $rc)" ;;
+  esac
+  say "done in $SECONDS s$([ $status -ne 0 ] && echo ', with the failures above')"
+  exit $status
+}
+
 cmd="${1:-}"
 case "$cmd" in
-  demo | test | bench | versions) shift ;;
-  *) echo "usage: bash run.sh demo|test|bench|versions [ARGS...]" >&2; exit 2 ;;
+  demo | test | bench | versions | gpu) shift ;;
+  *) echo "usage: bash run.sh demo|test|bench|versions|gpu [ARGS...]" >&2; exit 2 ;;
 esac
 
+[ "$cmd" = gpu ] && require_nvidia_gpu
 install_system_packages "$cmd"
 ensure_venv
 
@@ -97,8 +164,9 @@ case "$cmd" in
     "$VENV/bin/python" --version
     "$VENV/bin/python" -m pip freeze --all
     if command -v dpkg-query >/dev/null 2>&1; then
-      dpkg-query -W -f='${db:Status-Abbrev}${Package} ${Version}\n' '*pocl*' 'ocl-icd*' 'libllvm*' 2>/dev/null |
+      dpkg-query -W -f='${db:Status-Abbrev}${Package} ${Version}\n' '*pocl*' 'ocl-icd*' 'libllvm*' 'clang-[0-9]*' 2>/dev/null |
         awk '$1 == "ii" { print $2, $3 }'
     fi
     ;;
+  gpu) register_nvidia_opencl; "$VENV/bin/quatpose" backends >&2 || true; run_gpu "$@" ;;
 esac

@@ -376,7 +376,18 @@ def _git(root: Path | None) -> dict:
         return {}
 
 
-def machine_info() -> dict:
+def _gpus() -> list[str]:
+    """The NVIDIA GPUs as ``nvidia-smi`` lists them (name, memory, driver, max memory clock, PCIe link), or []."""
+    fields = "name,memory.total,driver_version,clocks.max.memory,pcie.link.gen.max,pcie.link.width.max"
+    try:
+        out = subprocess.run(["nvidia-smi", f"--query-gpu={fields}", "--format=csv,noheader"], capture_output=True,
+                             text=True, timeout=30).stdout
+    except (OSError, subprocess.SubprocessError):
+        return []
+    return [line.strip() for line in out.splitlines() if line.strip()]
+
+
+def machine_info(gpu: bool = False) -> dict:
     info = {
         "hostname": socket.gethostname(),
         "platform": platform.platform(),
@@ -387,6 +398,8 @@ def machine_info() -> dict:
         "memory_available_gib": round(_available_memory() / 2**30, 1),
     }
     info.update(_cache_sizes())
+    if gpu:
+        info["gpus"] = _gpus()
     return info
 
 
@@ -1000,7 +1013,7 @@ class Harness:
         started = _dt.datetime.now(_dt.timezone.utc)
         load_before = os.getloadavg() if hasattr(os, "getloadavg") else None
         self.open_backends()
-        machine = machine_info()
+        machine = machine_info(cfg.gpu)
         mode = "gpu" if cfg.gpu else "cpu"
         # the GPU's default name needs the opened devices; checked before anything is measured
         name = cfg.name or default_name({"mode": mode, "machine": machine, "backends": self.backends})
@@ -1187,8 +1200,9 @@ def targets(result: dict) -> list[dict]:
         else:
             row("slerp pairwise, Warp CPU (one thread)", f"≥ {T_WARP_VS_BUILTIN:g}× wp.quat_slerp", None, None,
                 "not measured")
+    grid_kernel = [one("slerp_grid", b, kind="kernel") for b in present]
     frac_row("slerp grid N×M" + (f" (M = {result['config']['grid_m']})"), f"≥ {T_GRID} of the write roofline",
-             [one("slerp_grid", b) for b in present], [one("slerp_grid", b, kind="kernel") for b in present], T_GRID)
+             grid_kernel if gpu else [one("slerp_grid", b) for b in present], grid_kernel, T_GRID)
     # against SciPy: its largest measured size (it is capped), each kernel backend at the target size
     sc = sorted([r for r in _find(recs, op="slerp", runner="scipy", role="peer", dtype=dtype)
                  if r.get("median_s") and not r.get("overhead")], key=lambda r: r["size"])
@@ -1245,6 +1259,8 @@ def markdown(result: dict) -> str:
         f"- machine: {mach.get('cpu')}, {mach.get('cores')} cores, {mach.get('memory_gib')} GiB"
         + (f", L2 {mach['L2 cache']}, L3 {mach['L3 cache']}" if "L3 cache" in mach else "")
         + (f", {mach['Hypervisor vendor']} VM" if "Hypervisor vendor" in mach else ""),
+        *([f"- GPUs (nvidia-smi: name, memory, driver, max memory clock, PCIe gen, width): {'; '.join(mach['gpus'])}"]
+          if mach.get("gpus") else []),
         f"- load average before / after: {_load(result.get('load_avg_before'))} / {_load(result.get('load_avg_after'))}",
         "- versions: " + ", ".join(f"{k} {val}" for k, val in v.items() if isinstance(val, str) and val),
         f"- git: {git.get('describe', '?')}" + (" (uncommitted changes)" if git.get("dirty") or git.get("untracked") else ""),
@@ -1492,7 +1508,8 @@ def plot(result: dict, path: Path, dtype: str, force: bool) -> bool:
         extra.axis("off")
     fig.legend(list(handles.values()), list(handles.keys()), loc="lower center", ncol=5, fontsize=8, frameon=False)
     m = result["machine"]
-    fig.suptitle(f"quatpose {dtype}: throughput against size — {m.get('cpu')}, {m.get('cores')} cores "
+    where = "; ".join(g.split(",")[0] for g in m.get("gpus", [])) or f"{m.get('cpu')}, {m.get('cores')} cores"
+    fig.suptitle(f"quatpose {dtype}: throughput against size — {where} "
                  f"({result['mode']}, {result['date'][:10]}).  Solid: NumPy in and out through the public API "
                  f"(e2e); dashed: kernel-only on the framework's arrays; black: roofline (same run)", fontsize=10)
     fig.tight_layout(rect=(0, 0.1, 1, 0.96))
