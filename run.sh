@@ -4,7 +4,7 @@
 #   bash run.sh test [ARGS]   the whole test suite (pytest)
 #   bash run.sh bench [ARGS]  the benchmark harness
 #   bash run.sh versions      what the tests run with (CI prints it before the tests)
-#   bash run.sh gpu [ARGS]    on a machine with an NVIDIA GPU: the conformance suite on the CUDA
+#   bash run.sh gpu [ARGS]    on a machine with an NVIDIA GPU: the conformance suites on the CUDA
 #                             devices of Warp, Dr.Jit and OpenCL, then `bench --gpu` [with ARGS]
 #                             into bench/results/gpu-<GPU>.{json,md,png} (see bench/README.md)
 # Set-up: Debian's PoCL (the OpenCL driver for the CPU) and libLLVM (Dr.Jit's CPU backend) when
@@ -118,16 +118,16 @@ register_nvidia_opencl() {
   fi
 }
 
-# The conformance suite on the CUDA devices, then the GPU benchmark (run even when a test failed:
+# The conformance and contract suites on the CUDA devices, then the GPU benchmark (run even when a test failed:
 # its numbers are wanted either way); each failure is said, and makes the exit status 1.
 run_gpu() {
   local status=0 rc=0
-  say "conformance suite on warp:cuda, drjit:cuda and opencl:nvidia (at most $GPU_TEST_LIMIT_S s)"
+  say "conformance and contract suites on warp:cuda, drjit:cuda and opencl:nvidia (at most $GPU_TEST_LIMIT_S s)"
   QUATPOSE_TEST_GPU=1 timeout -k 30 "$GPU_TEST_LIMIT_S" "$VENV/bin/python" -m pytest -q -p no:randomly \
-    tests/test_conformance.py || rc=$?
+    tests/test_conformance.py tests/test_contract.py || rc=$?
   if [ $rc -ne 0 ]; then
     status=1
-    say "the conformance suite FAILED on the GPU (exit status $rc$([ $rc -eq 124 ] && echo ', time limit')); running the benchmark anyway"
+    say "the tests FAILED on the GPU (exit status $rc$([ $rc -eq 124 ] && echo ', time limit')); running the benchmark anyway"
   fi
   say "$SECONDS s so far"
   local left=$((GPU_BUDGET_S - SECONDS - 10))

@@ -22,8 +22,8 @@ import numpy as np
 import pytest
 from hypothesis import settings
 
-from support import (ALL_BACKENDS, CONFORMANCE_TARGETS, DTYPES, GPU_TARGETS, HYPOTHESIS_PROFILES, KERNEL_BACKENDS,
-                     REQUIRE_GPU, backend_or_skip, hypothesis_profile)
+from support import (ALL_BACKENDS, DTYPES, HYPOTHESIS_PROFILES, KERNEL_BACKENDS, REQUIRE_GPU, TARGETS, backend_or_skip,
+                     hypothesis_profile, target_id)
 
 # Loaded here, on import, because test files build their @settings from the profile loaded when they are
 # imported; pytest's --hypothesis-profile is applied later (at configure) and so still wins.
@@ -32,14 +32,7 @@ for _name, _profile in HYPOTHESIS_PROFILES.items():
 settings.load_profile(hypothesis_profile(os.environ))
 
 
-_TARGETS = GPU_TARGETS if REQUIRE_GPU else CONFORMANCE_TARGETS
-
-
-def _target_id(backend: str, dtype) -> str:
-    return f"{backend.replace(':', '-').replace('layout=gpu', 'gpu-layout')}-{np.dtype(dtype).name}"
-
-
-@pytest.fixture(params=[(b, d) for b in _TARGETS for d in DTYPES], ids=[_target_id(b, d) for b in _TARGETS for d in DTYPES])
+@pytest.fixture(params=[(b, d) for b in TARGETS for d in DTYPES], ids=[target_id(b, d) for b in TARGETS for d in DTYPES])
 def target(request) -> tuple[str, np.dtype]:
     """(backend, dtype) for the conformance suite, ids like ``opencl-float32``, ``opencl-gpu-layout-float64``
     or (QUATPOSE_TEST_GPU=1) ``warp-cuda-float32``."""

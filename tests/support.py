@@ -32,11 +32,18 @@ DTYPES = (np.float32, np.float64)
 REQUIRE_ALL = bool(os.environ.get("CI"))
 REQUIRE_GPU = bool(os.environ.get("QUATPOSE_TEST_GPU"))
 
-CONFORMANCE_TARGETS = (*KERNEL_BACKENDS, "opencl:layout=gpu")
-"""What the conformance suite runs on: each kernel backend on its default device, and OpenCL in
-the GPU layout (one element per work-item, copied buffers; on PoCL where there is no GPU)."""
+DEFAULT_TARGETS = (*KERNEL_BACKENDS, "opencl:layout=gpu")
+"""Each kernel backend on its default device, and OpenCL in the GPU layout (one element per
+work-item, copied buffers; on PoCL where there is no GPU)."""
 GPU_TARGETS = ("warp:cuda", "drjit:cuda", "opencl:nvidia")
-"""What it runs on under QUATPOSE_TEST_GPU=1: the CUDA devices of each backend."""
+"""The CUDA devices of each backend."""
+TARGETS = GPU_TARGETS if REQUIRE_GPU else DEFAULT_TARGETS
+"""What the conformance and contract suites run on (the GPU targets under QUATPOSE_TEST_GPU=1)."""
+
+
+def target_id(backend: str, dtype) -> str:
+    """The test id of a target: ``opencl-float32``, ``opencl-gpu-layout-float64``, ``warp-cuda-float32``."""
+    return f"{backend.replace(':', '-').replace('layout=gpu', 'gpu-layout')}-{np.dtype(dtype).name}"
 
 _HYPOTHESIS_DEFAULTS = settings.get_profile("default")  # not whatever profile hypothesis loaded on import
 HYPOTHESIS_PROFILES = {

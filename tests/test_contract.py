@@ -1,4 +1,5 @@
-"""The function-table contract, on every backend and dtype (ids like ``test_empty_batch[opencl-float32-slerp]``).
+"""The function-table contract, on every backend and dtype (ids like ``test_empty_batch[opencl-float32-slerp]``;
+``opencl-gpu-layout``: OpenCL in the GPU layout; under QUATPOSE_TEST_GPU=1 the CUDA devices, support.TARGETS).
 
 What every backend's table entry must do whatever its kernels look like
 (python/quatpose/_backends/_table.py, driven by the op spec
@@ -20,7 +21,7 @@ from quatpose import ops
 from quatpose import reference as ref
 from quatpose._backends import MODULES, BadInput, resolve
 
-from support import ALL_BACKENDS, DTYPES, backend_or_skip
+from support import DTYPES, REQUIRE_GPU, TARGETS, backend_or_skip, target_id
 
 N = 5000
 BAD_ROWS = [4321, 1500, 2050, 1501]
@@ -30,14 +31,17 @@ TINY_ROW = 10
 """A valid quaternion of subnormal components (Dr.Jit's workers flush subnormals to zero)."""
 
 
-@pytest.fixture(params=[(b, d) for b in ALL_BACKENDS for d in DTYPES],
-                ids=[f"{b}-{np.dtype(d).name}" for b in ALL_BACKENDS for d in DTYPES])
+_TABLES = TARGETS if REQUIRE_GPU else ("numpy", *TARGETS)
+
+
+@pytest.fixture(params=[(b, d) for b in _TABLES for d in DTYPES], ids=[target_id(b, d) for b in _TABLES for d in DTYPES])
 def table(request):
-    """(backend module, device, dtype) of one backend's function table."""
+    """(backend module, device, dtype) of one backend's function table (OpenCL also in the GPU layout;
+    the CUDA devices under QUATPOSE_TEST_GPU=1)."""
     name, dtype = request.param
-    backend_or_skip(name, dtype)
+    backend_or_skip(name, dtype, gpu=REQUIRE_GPU)
     module, device = resolve(name, np.dtype(dtype), 1 << 20)
-    assert module is importlib.import_module(MODULES[name])
+    assert module is importlib.import_module(MODULES[name.partition(":")[0]])
     return module, device, np.dtype(dtype)
 
 
