@@ -312,6 +312,121 @@ def test_csv_binary_garbage(tmp_path):
         list(qio.open_pairs(path).chunks(2))
 
 
+# The reader parses blocks of text with pyarrow and re-reads a block line by line only to name a bad
+# line; these tests shrink the blocks so that a small file spans many of them.
+
+_Q_HEADER = ",".join(qio.CSV_QUATERNION_COLUMNS)
+
+
+@pytest.fixture(params=[16, 64, 1 << 20], ids=lambda b: f"blocks-{b}B")
+def block_bytes(request, monkeypatch):
+    monkeypatch.setattr(qio, "_CSV_BLOCK_BYTES", request.param)
+    return request.param
+
+
+@pytest.fixture
+def fast_path_only(monkeypatch):
+    """Fail if a block is parsed line by line (the slow path meant for bad lines)."""
+
+    def refuse(*args):
+        raise AssertionError("a valid file took the line-by-line path")
+
+    monkeypatch.setattr(qio, "_parse_lines", refuse)
+
+
+def _layout(n_rows, blanks):
+    """File lines: a '#' header, then n_rows rows with the given blank lines after some rows; the values
+    and the 1-based line number of every row."""
+    values = np.random.default_rng(5).normal(size=(n_rows, 8)).round(3)
+    lines = ["# " + _Q_HEADER]
+    numbers = []
+    for i, row in enumerate(values):
+        lines.append(",".join(repr(float(x)) for x in row))
+        numbers.append(len(lines))
+        lines += blanks.get(i, [])
+    return lines, values, numbers
+
+
+@pytest.mark.parametrize("newline", ["\n", "\r\n", "\r"], ids=["LF", "CRLF", "CR"])
+@pytest.mark.parametrize("final_newline", [True, False], ids=["final-newline", "no-final-newline"])
+def test_csv_blocks_keep_values_and_line_numbers(tmp_path, block_bytes, fast_path_only, newline, final_newline):
+    blanks = {0: [""], 4: ["   ", ",,"], 9: [" , ", "\t"], 17: ["", "", ""]}
+    lines, values, numbers = _layout(23, blanks)
+    text = newline.join(lines) + (newline if final_newline else "")
+    (tmp_path / "p.csv").write_bytes(b"\xef\xbb\xbf" + text.encode())  # with a byte-order mark
+    src = qio.open_pairs(tmp_path / "p.csv")
+    assert src.n == 23
+    chunks, r0, r1, _, _ = _read_all(src, 4)
+    assert [len(c) for c in chunks] == [4, 4, 4, 4, 4, 3]
+    np.testing.assert_array_equal(np.concatenate([r0, r1], axis=1), values)
+    assert np.concatenate([c.lines for c in chunks]).tolist() == numbers
+
+
+def test_csv_padded_numbers_are_not_looked_at_line_by_line(tmp_path, block_bytes, fast_path_only, monkeypatch):
+    """Right-aligned fields (``%12.6f``) are numbers to the vectorized blank-line test too."""
+    looked_at = []
+    is_blank = qio._is_blank
+    monkeypatch.setattr(qio, "_is_blank", lambda raw: looked_at.append(raw) or is_blank(raw))
+    values = np.random.default_rng(6).normal(size=(12, 8)).round(6)
+    rows = [",".join(f"{x:12.6f}" for x in row) for row in values]
+    (tmp_path / "p.csv").write_text("\n".join([_Q_HEADER] + rows + ["", "\t  "]) + "\n")
+    _, r0, r1, _, _ = _read_all(qio.open_pairs(tmp_path / "p.csv"), 5)
+    np.testing.assert_array_equal(np.concatenate([r0, r1], axis=1), values)
+    assert set(looked_at) == {_Q_HEADER.encode(), b"\t  "}
+
+
+def test_csv_line_longer_than_a_block(tmp_path, monkeypatch, fast_path_only):
+    monkeypatch.setattr(qio, "_CSV_BLOCK_BYTES", 16)
+    row = ",".join(["0.000000000000000000000000000001"] * 3 + ["1"] * 5)
+    (tmp_path / "p.csv").write_text(_Q_HEADER + "\n" + row + "\n" + row)
+    _, r0, r1, _, _ = _read_all(qio.open_pairs(tmp_path / "p.csv"), 8)
+    np.testing.assert_array_equal(r0, [[1e-30, 1e-30, 1e-30, 1.0]] * 2)
+
+
+_BAD_NUMBER = "0,0,0,1,0,0.6,x,0.8"
+_SHORT_ROW = "0,0,0,1,0,0.6,0"
+
+
+@pytest.mark.parametrize(
+    "bad_after, final_newline",
+    [(0, True), (1, True), (30, True), (59, False)],
+    ids=["first-line", "first-chunk", "later-chunk", "last-line-without-newline"],
+)
+@pytest.mark.parametrize(
+    "bad, words",
+    [(_BAD_NUMBER, "column q1_z: cannot parse 'x' as a number"), (_SHORT_ROW, "expected 8 fields, got 7")],
+    ids=["number", "fields"],
+)
+@pytest.mark.parametrize("newline", ["\n", "\r\n"], ids=["LF", "CRLF"])
+def test_csv_bad_line_is_named(tmp_path, block_bytes, bad_after, final_newline, bad, words, newline):
+    """60 rows after a '#' header and a blank line; blank lines among them; row ``bad_after`` is bad."""
+    lines, _, numbers = _layout(60, {3: [""], 20: ["  "], 40: ["", ""]})
+    lines.insert(1, "")
+    line = numbers[bad_after] + 1  # after the inserted blank line
+    lines[line - 1] = bad
+    text = newline.join(lines) + (newline if final_newline else "")
+    (tmp_path / "bad.csv").write_bytes(text.encode())
+    with pytest.raises(InputError) as info:
+        list(qio.open_pairs(tmp_path / "bad.csv").chunks(8))
+    assert _message(info).startswith(f"bad.csv, line {line}")
+    assert words in _message(info)
+
+
+def test_csv_first_bad_line_of_a_block_is_named(tmp_path):
+    """A bad number on line 7 comes before a short row on line 8 (both in one block and one chunk)."""
+    rows = ["0,0,0,1,0,0.6,0,0.8"] * 5 + [_BAD_NUMBER, _SHORT_ROW]
+    (tmp_path / "bad.csv").write_text("\n".join([_Q_HEADER] + rows) + "\n")
+    with pytest.raises(InputError, match="line 7, column q1_z: cannot parse 'x'"):
+        list(qio.open_pairs(tmp_path / "bad.csv").chunks(100))
+
+
+def test_csv_what_python_reads_but_pyarrow_refuses_still_reads(tmp_path):
+    """A quoted number after the space that follows a comma: Python's csv module strips the space."""
+    (tmp_path / "q.csv").write_text(_Q_HEADER + '\n0, 0, 0, 1, 0, "0.6", 0, 0.8\n0,0,0,1,0,0,0,1\n')
+    _, r0, r1, _, _ = _read_all(qio.open_pairs(tmp_path / "q.csv"), 10)
+    np.testing.assert_array_equal(r1, [[0, 0.6, 0, 0.8], [0, 0, 0, 1]])
+
+
 # --------------------------------------------------------------------------- keyframes
 
 

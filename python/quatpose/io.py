@@ -49,8 +49,10 @@ Streaming and safety
   (``numpy.savez_compressed``) are decompressed as a stream, chunk by chunk
   (a compressed Fortran-order member is read whole).  The CRC-32 of every
   member is checked as it is read, so a corrupted file is refused even where
-  the damage falls inside the numbers.  A CSV file is read twice: once to
-  count its lines, once to parse them.
+  the damage falls inside the numbers.  A CSV file is read twice, in blocks
+  of whole lines: once to count its lines, once to parse them (pyarrow's C++
+  parser; a block it refuses is parsed again line by line, in Python, to name
+  the first bad line).
 * ``allow_pickle`` is never enabled: headers are parsed without unpickling
   and an array of Python objects is refused before any of its bytes are read.
 * Output goes to a temporary file in the target's folder, written chunk by
@@ -475,11 +477,33 @@ def _open_pairs_npz(path: str, scalar_first: bool) -> PairSource:
     return PairSource(path, kind, int(n), dtype, has_p, chunks)
 
 
-def _open_text(path: str):
+# Text of a CSV file is parsed in blocks of about this many bytes: enough for pyarrow to spread a
+# block over its threads, little enough that a block's text and numbers stay a few MiB.
+_CSV_BLOCK_BYTES = 8 << 20
+_UTF8_BOM = b"\xef\xbb\xbf"
+# Bytes a number starts with, and the padding (spaces, tabs) a line may put before it.
+_NUMBER_START = np.zeros(256, dtype=bool)
+_NUMBER_START[np.frombuffer(b"0123456789+-.", dtype=np.uint8)] = True
+_PADDING = np.zeros(256, dtype=bool)
+_PADDING[np.frombuffer(b" \t", dtype=np.uint8)] = True
+# Widest padding stepped over in NumPy; a line padded more is looked at on its own.
+_MAX_PADDING = 64
+
+
+def _arrow():
+    """pyarrow and its CSV module, imported on first use: only CSV files need them, and importing
+    them takes longer than the rest of quatpose's file layer."""
+    import pyarrow
+    import pyarrow.csv
+
+    return pyarrow, pyarrow.csv
+
+
+def _open_binary(path: str):
     try:
         if os.path.isdir(path):
             raise InputError(f"input is a folder, not a file: {path}")
-        return open(path, newline="", encoding="utf-8-sig")
+        return open(path, "rb")
     except FileNotFoundError:
         raise InputError(f"input file not found: {path}") from None
     except PermissionError:
@@ -488,34 +512,130 @@ def _open_text(path: str):
         raise InputError(f"cannot read {path}: {exc.strerror or exc}") from None
 
 
-def _csv_rows(path: str) -> Iterator[tuple[int, list[str]]]:
-    """(line number, fields) of the non-blank lines of a CSV file, with a clear error for bad text."""
-    name = os.path.basename(path)
-    with _open_text(path) as f:
-        reader = csv.reader(f, skipinitialspace=True)
-        while True:
-            try:
-                row = next(reader)
-            except StopIteration:
+def _normalize_line_ends(text: bytes) -> bytes:
+    if b"\r" in text:
+        return text.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+    return text
+
+
+def _text_blocks(path: str, block_bytes: int) -> Iterator[bytes]:
+    """Consecutive blocks of whole lines of a file.
+
+    ``\\r\\n`` and a lone ``\\r`` end a line as ``\\n`` does (as in Python's csv module), and all
+    three become ``\\n``; only the file's last line may lack one.  A UTF-8 byte-order mark at the
+    start is dropped.
+    """
+    with _open_binary(path) as f:
+        data = f.read(block_bytes)
+        if data.startswith(_UTF8_BOM):
+            data = data[len(_UTF8_BOM):]
+        while data:
+            more = f.read(block_bytes)
+            if not more:
+                yield _normalize_line_ends(data)
                 return
-            except UnicodeDecodeError:
-                raise InputError(f"{name}, line {reader.line_num + 1}: not UTF-8 text (is this really a CSV file?)") from None
-            except csv.Error as exc:
-                raise InputError(f"{name}, line {reader.line_num}: {_exc_text(exc)}") from None
-            if not row or all(not cell.strip() for cell in row):
+            # cut after the last line end; a final \r may be the first half of \r\n
+            cut = max(data.rfind(b"\n"), data.rfind(b"\r", 0, len(data) - 1)) + 1
+            if cut == 0:  # one line longer than a block: read on
+                data += more
                 continue
-            yield reader.line_num, row
+            yield _normalize_line_ends(data[:cut])
+            data = data[cut:] + more
+
+
+def _csv_fields(name: str, line: int, raw: bytes) -> list[str]:
+    """The fields of one line, as Python's csv module splits them."""
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise InputError(f"{name}, line {line}: not UTF-8 text (is this really a CSV file?)") from None
+    try:
+        return next(csv.reader([text], skipinitialspace=True), [])
+    except csv.Error as exc:
+        raise InputError(f"{name}, line {line}: {_exc_text(exc)}") from None
+
+
+def _is_blank(raw: bytes) -> bool:
+    """A line of nothing but whitespace and commas, skipped like an empty one."""
+    try:
+        fields = next(csv.reader([raw.decode("utf-8", "replace")]), [])
+    except csv.Error:
+        return False  # the parser names the line
+    return all(not cell.strip() for cell in fields)
+
+
+@dataclass
+class _LineBlock:
+    """The non-blank lines of one block of text: line ``numbers[i]`` is ``text[starts[i]:ends[i]]``."""
+
+    text: bytes
+    starts: np.ndarray
+    ends: np.ndarray
+    numbers: np.ndarray
+
+    def line(self, i: int) -> bytes:
+        return self.text[self.starts[i]:self.ends[i]]
+
+    def take(self, which: np.ndarray | slice) -> "_LineBlock":
+        """The lines that ``which`` (a mask or a slice of the lines) selects."""
+        return _LineBlock(self.text, self.starts[which], self.ends[which], self.numbers[which])
+
+    def joined(self) -> bytes:
+        """The lines, one per ``\\n``-separated piece (runs of consecutive lines are sliced whole)."""
+        if not len(self.numbers):
+            return b""
+        gaps = np.flatnonzero(self.starts[1:] != self.ends[:-1] + 1) + 1
+        run_starts = self.starts[np.concatenate(([0], gaps))].tolist()
+        run_ends = self.ends[np.concatenate((gaps - 1, [len(self.ends) - 1]))].tolist()
+        return b"\n".join([self.text[s:e] for s, e in zip(run_starts, run_ends)])
+
+
+def _blank_lines(text: bytes, codes: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """Which lines of a block are blank (mask).  A line whose first byte after its padding can start
+    a number is not; the few others (``nan``, a header, garbage) are looked at one by one."""
+    blank = ends == starts
+    head = starts.copy()  # first byte after the padding
+    padded = np.flatnonzero(~blank & _PADDING[codes[starts]])
+    for _ in range(_MAX_PADDING):
+        if not len(padded):
+            break
+        head[padded] += 1
+        inside = head[padded] < ends[padded]
+        padded = padded[inside][_PADDING[codes[head[padded[inside]]]]]
+    number = (head < ends) & _NUMBER_START[codes[np.minimum(head, len(codes) - 1)]]
+    for i in np.flatnonzero(~blank & ~number).tolist():
+        blank[i] = _is_blank(text[starts[i]:ends[i]])
+    return blank
+
+
+def _line_blocks(path: str) -> Iterator[_LineBlock]:
+    """The non-blank lines of a file, block by block (line numbers count every line, blank or not)."""
+    first = 1
+    for text in _text_blocks(path, _CSV_BLOCK_BYTES):
+        codes = np.frombuffer(text, dtype=np.uint8)
+        ends = np.flatnonzero(codes == ord("\n"))
+        if not text.endswith(b"\n"):
+            ends = np.append(ends, len(text))
+        starts = np.concatenate(([0], ends[:-1] + 1))
+        blank = _blank_lines(text, codes, starts, ends)
+        keep = ~blank
+        yield _LineBlock(text, starts[keep], ends[keep], first + np.flatnonzero(keep))
+        first += len(ends)
 
 
 def _csv_header(path: str, known: Sequence[str]) -> tuple[int, list[str]]:
     """The header line number and its lowercased column names."""
     name = os.path.basename(path)
-    for line, row in _csv_rows(path):
-        names = [c.strip().lower() for c in row]
+    for block in _line_blocks(path):
+        if not len(block.numbers):
+            continue
+        line, raw = int(block.numbers[0]), block.line(0)
+        fields = _csv_fields(name, line, raw)
+        names = [c.strip().lower() for c in fields]
         if names and names[0].startswith("#"):
             names[0] = names[0].lstrip("#").strip()
         if not any(c in known for c in names):
-            preview = ",".join(row)[:60]
+            preview = ",".join(fields)[:60]
             raise InputError(
                 f"{name}, line {line}: expected a header line naming the columns "
                 f"(q0_x,q0_y,q0_z,q0_w,q1_x,... or f0_xx,...,f1_zz), got {preview!r}"
@@ -526,21 +646,65 @@ def _csv_header(path: str, known: Sequence[str]) -> tuple[int, list[str]]:
     raise InputError(f"{name} has no header line (only blank lines)")
 
 
-def _parse_block(name: str, rows: list[list[str]], lines: list[int], ncols: int, header: list[str]) -> np.ndarray:
-    for row, line in zip(rows, lines):
-        if len(row) != ncols:
-            raise InputError(f"{name}, line {line}: expected {ncols} fields, got {len(row)}")
-    try:
-        return np.array(rows, dtype=np.float64)
-    except ValueError:
-        pass
-    for row, line in zip(rows, lines):
-        for col, cell in zip(header, row):
+def _parse_lines(name: str, block: _LineBlock, header: list[str]) -> np.ndarray:
+    """The numbers of a block parsed line by line: slow, but it names the first line that is wrong."""
+    values = np.empty((len(block.numbers), len(header)))
+    for i, line in enumerate(block.numbers.tolist()):
+        raw = block.line(i)
+        fields = _csv_fields(name, line, raw)
+        if len(fields) != len(header):
+            raise InputError(f"{name}, line {line}: expected {len(header)} fields, got {len(fields)}")
+        for j, (col, cell) in enumerate(zip(header, fields)):
             try:
-                float(cell)
+                values[i, j] = float(cell)
             except ValueError:
                 raise InputError(f"{name}, line {line}, column {col}: cannot parse {cell.strip()!r} as a number") from None
-    return np.array([[float(c) for c in row] for row in rows], dtype=np.float64)
+    return values
+
+
+def _parse_block(name: str, block: _LineBlock, header: list[str]) -> np.ndarray:
+    """The numbers of a block's lines, (lines, columns) float64, in header order.
+
+    pyarrow parses the block; where it refuses, or counts other rows than there are lines (a quoted
+    field across lines), the block is parsed again line by line, which names the bad line or, for
+    what Python's ``float`` reads but pyarrow does not (``1_000``), gives the numbers.
+    """
+    pa, pcsv = _arrow()
+    try:
+        table = pcsv.read_csv(
+            pa.py_buffer(block.joined()),
+            read_options=pcsv.ReadOptions(column_names=header),
+            parse_options=pcsv.ParseOptions(delimiter=","),
+            convert_options=pcsv.ConvertOptions(column_types={c: pa.float64() for c in header}, null_values=[],
+                                                quoted_strings_can_be_null=False),
+        )
+    except pa.ArrowInvalid:
+        return _parse_lines(name, block, header)
+    if table.num_rows != len(block.numbers):
+        return _parse_lines(name, block, header)
+    values = np.empty((table.num_rows, len(header)))
+    for j in range(len(header)):
+        values[:, j] = table.column(j).to_numpy()
+    return values
+
+
+def _regroup(pieces: Iterable[tuple[np.ndarray, np.ndarray]], size: int) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """Consecutive (rows, line numbers) pieces regrouped into ``size`` rows each (the last may be fewer)."""
+    pending: list[tuple[np.ndarray, np.ndarray]] = []
+    have = 0
+    for piece in pieces:
+        pending.append(piece)
+        have += len(piece[0])
+        if have >= size:
+            values = np.concatenate([v for v, _ in pending])
+            lines = np.concatenate([ln for _, ln in pending])
+            whole = have - have % size
+            for i in range(0, whole, size):
+                yield values[i:i + size], lines[i:i + size]
+            pending = [(values[whole:], lines[whole:])]
+            have -= whole
+    if have:
+        yield np.concatenate([v for v, _ in pending]), np.concatenate([ln for _, ln in pending])
 
 
 def _open_pairs_csv(path: str) -> PairSource:
@@ -578,37 +742,29 @@ def _open_pairs_csv(path: str) -> PairSource:
     takep0 = [index[c] for c in CSV_POSITION_COLUMNS[:3]] if has_p else []
     takep1 = [index[c] for c in CSV_POSITION_COLUMNS[3:]] if has_p else []
     shape = (4,) if has_q else (3, 3)
-    n = sum(1 for _ in _csv_rows(path)) - 1
+    n = sum(int(np.count_nonzero(block.numbers > header_line)) for block in _line_blocks(path))
+
+    def parsed() -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        """(numbers, line numbers) of the data lines, block by block."""
+        left = n  # a file that grew since it was counted: the rest is ignored
+        for block in _line_blocks(path):
+            block = block.take(block.numbers > header_line).take(slice(0, left))
+            if len(block.numbers):
+                yield _parse_block(name, block, header), block.numbers
+                left -= len(block.numbers)
+            if not left:
+                return
 
     def chunks(size: int, out_dtype: np.dtype) -> Iterator[PairChunk]:
-        rows: list[list[str]] = []
-        lines: list[int] = []
         start = 0
-        count = 0
-
-        def emit() -> PairChunk:
-            block = _parse_block(name, rows, lines, len(header), header)
-            k = len(block)
-            r0 = block[:, take0].reshape((k,) + shape).astype(out_dtype)
-            r1 = block[:, take1].reshape((k,) + shape).astype(out_dtype)
-            p0 = block[:, takep0].astype(out_dtype) if has_p else None
-            p1 = block[:, takep1].astype(out_dtype) if has_p else None
-            return PairChunk(start, r0, r1, p0, p1, np.array(lines))
-
-        body = _csv_rows(path)
-        next(body)  # the header
-        for line, row in body:
-            if count == n:
-                break  # the file grew since it was counted: ignore the rest
-            rows.append(row)
-            lines.append(line)
-            count += 1
-            if len(rows) == size:
-                yield emit()
-                start += len(rows)
-                rows, lines = [], []
-        if rows:
-            yield emit()
+        for values, lines in _regroup(parsed(), size):
+            k = len(values)
+            r0 = values[:, take0].reshape((k,) + shape).astype(out_dtype, copy=False)
+            r1 = values[:, take1].reshape((k,) + shape).astype(out_dtype, copy=False)
+            p0 = values[:, takep0].astype(out_dtype, copy=False) if has_p else None
+            p1 = values[:, takep1].astype(out_dtype, copy=False) if has_p else None
+            yield PairChunk(start, r0, r1, p0, p1, lines)
+            start += k
 
     return PairSource(path, kind, n, np.dtype(np.float64), has_p, chunks)
 
