@@ -344,6 +344,8 @@ BAD_INPUTS = {
     "csv-nan": ("in.csv", _csv(_CSV_HEADER + _CSV_ROW * 2 + "\n" + "nan,0,0,1,0,0.6,0,0.8\n"),
                 "q0 at pair 2 (line 5) is non-finite"),
     "csv-no-header": ("in.csv", _csv(_CSV_ROW), "line 1: expected a header"),
+    "csv-tabs": ("in.csv", _csv(_CSV_HEADER.replace(",", "\t") + _CSV_ROW.replace(",", "\t")),
+                 "in.csv, line 1: columns must be separated by commas, not tabs"),
     "csv-missing-column": ("in.csv", _csv("q0_x,q0_y\n1,2\n"), "missing column"),
 }
 

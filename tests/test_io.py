@@ -427,6 +427,21 @@ def test_csv_what_python_reads_but_pyarrow_refuses_still_reads(tmp_path):
     np.testing.assert_array_equal(r1, [[0, 0.6, 0, 0.8], [0, 0, 0, 1]])
 
 
+@pytest.mark.parametrize("separator, what", [("\t", "tabs"), (" ", "spaces"), ("  ", "spaces"), (";", "semicolons")])
+def test_csv_other_separator_is_named(tmp_path, separator, what):
+    header = separator.join(qio.CSV_QUATERNION_COLUMNS)
+    row = separator.join("0 0 0 1 0 0.6 0 0.8".split())
+    (tmp_path / "sep.csv").write_text("\n" + header + "\n" + row + "\n")
+    with pytest.raises(InputError) as info:
+        qio.open_pairs(tmp_path / "sep.csv")
+    assert _message(info) == f"sep.csv, line 2: columns must be separated by commas, not {what}"
+    # a comma header over rows separated otherwise: named at the first such row
+    (tmp_path / "rows.csv").write_text(_Q_HEADER + "\n0,0,0,1,0,0.6,0,0.8\n" + row + "\n")
+    with pytest.raises(InputError) as info:
+        list(qio.open_pairs(tmp_path / "rows.csv").chunks(10))
+    assert _message(info) == f"rows.csv, line 3: columns must be separated by commas, not {what}"
+
+
 # --------------------------------------------------------------------------- keyframes
 
 

@@ -623,6 +623,23 @@ def _line_blocks(path: str) -> Iterator[_LineBlock]:
         first += len(ends)
 
 
+def _other_separator(text: str, fits: Callable[[list[str]], bool]) -> str | None:
+    """The name of the separator (tabs, semicolons, spaces) that splits ``text`` into fields ``fits``
+    accepts, or None: what a line meant as CSV used instead of commas."""
+    for separator, what in (("\t", "tabs"), (";", "semicolons"), (None, "spaces")):
+        fields = text.split(separator)
+        if len(fields) > 1 and fits(fields):
+            return what
+    return None
+
+
+def _header_names(fields: list[str]) -> list[str]:
+    names = [c.strip().lower() for c in fields]
+    if names and names[0].startswith("#"):
+        names[0] = names[0].lstrip("#").strip()
+    return names
+
+
 def _csv_header(path: str, known: Sequence[str]) -> tuple[int, list[str]]:
     """The header line number and its lowercased column names."""
     name = os.path.basename(path)
@@ -631,10 +648,11 @@ def _csv_header(path: str, known: Sequence[str]) -> tuple[int, list[str]]:
             continue
         line, raw = int(block.numbers[0]), block.line(0)
         fields = _csv_fields(name, line, raw)
-        names = [c.strip().lower() for c in fields]
-        if names and names[0].startswith("#"):
-            names[0] = names[0].lstrip("#").strip()
+        names = _header_names(fields)
         if not any(c in known for c in names):
+            separator = _other_separator(raw.decode("utf-8"), lambda f: any(c in known for c in _header_names(f)))
+            if separator:
+                raise InputError(f"{name}, line {line}: columns must be separated by commas, not {separator}")
             preview = ",".join(fields)[:60]
             raise InputError(
                 f"{name}, line {line}: expected a header line naming the columns "
@@ -653,6 +671,9 @@ def _parse_lines(name: str, block: _LineBlock, header: list[str]) -> np.ndarray:
         raw = block.line(i)
         fields = _csv_fields(name, line, raw)
         if len(fields) != len(header):
+            separator = len(fields) == 1 and _other_separator(raw.decode("utf-8"), lambda f: len(f) == len(header))
+            if separator:
+                raise InputError(f"{name}, line {line}: columns must be separated by commas, not {separator}")
             raise InputError(f"{name}, line {line}: expected {len(header)} fields, got {len(fields)}")
         for j, (col, cell) in enumerate(zip(header, fields)):
             try:
