@@ -557,6 +557,54 @@ def test_csv_writer(tmp_path):
     assert len(lines) == 7
     first = lines[1].split(",")
     assert first[:3] == ["5", "0", "0"]
-    assert float(first[4]) == q[0, 0, 1]  # 17 significant digits: exact round trip
+    assert float(first[4]) == q[0, 0, 1]  # round-trip digits
     back = np.loadtxt(tmp_path / "o.csv", delimiter=",", skiprows=1)
     np.testing.assert_array_equal(back[:, 3:7], q.reshape(6, 4))
+
+
+def _written(path):
+    """The data rows of a CSV output, as lists of field texts."""
+    return [line.split(",") for line in path.read_text().splitlines()[1:]]
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_csv_writer_reads_back_bit_for_bit_with_fewest_digits(tmp_path, dtype):
+    special = [0.1, 1 / 3, -0.0, 5e-324, 2.2250738585072014e-308, 1e-30, 1.7976931348623157e308, 123456789.0,
+               np.nan, np.inf, -np.inf, 1.0]
+    rng = np.random.default_rng(7)
+    wide = rng.normal(size=28) * 10.0 ** rng.integers(-30, 30, 28)
+    with np.errstate(over="ignore"):
+        q = np.concatenate([special, wide]).astype(dtype).reshape(2, 5, 4)
+    cols = qio.csv_output_columns(positions=False, matrices=False, scalar_first=False)
+    t = np.linspace(0, 1, 5, dtype=dtype) / dtype(3)
+    with qio.atomic_output(tmp_path / "o.csv") as f:
+        w = qio.CsvPoseWriter(f, cols, dtype)
+        w.write(0, t, q[:1])
+        w.write(1, t, q[1:])
+        w.close()
+    rows = _written(tmp_path / "o.csv")
+    assert [r[:2] for r in rows] == [[str(i), str(j)] for i in range(2) for j in range(5)]
+    # what the reader does: parse as float64, round to the compute dtype
+    back = np.array([[float(c) for c in r[3:]] for r in rows]).astype(dtype)
+    assert back.tobytes() == q.reshape(10, 4).tobytes()  # bit for bit: -0.0, nan, subnormals included
+    t_back = np.array([float(r[2]) for r in rows[:5]]).astype(dtype)
+    assert t_back.tobytes() == t.tobytes()
+    # the fewest digits for the dtype (the old fixed 17 / 9 significant digits wrote 0.10000000000000001)
+    short = {np.float64: ["0.1", "0.3333333333333333"], np.float32: ["0.1", "0.33333334"]}[dtype]
+    assert rows[0][3:5] == short
+    assert rows[1][2] == str(t[1])  # t in its own dtype: 0.083333336 in float32
+
+
+def test_csv_writer_float64_times_keep_their_digits_in_a_float32_run(tmp_path):
+    """Absolute float64 timestamps next to float32 poses: t is written as float64."""
+    t = 1305031040.1 + np.arange(4) / 30
+    q = np.tile(np.array([0, 0, 0.6, 0.8], np.float32), (1, 4, 1))
+    cols = qio.csv_output_columns(positions=False, matrices=False, scalar_first=False)
+    with qio.atomic_output(tmp_path / "o.csv") as f:
+        w = qio.CsvPoseWriter(f, cols, np.float32)
+        w.write(0, t, q)
+        w.close()
+    rows = _written(tmp_path / "o.csv")
+    assert [float(r[2]) for r in rows] == t.tolist()
+    assert rows[0][2] == "1305031040.1"
+    assert rows[0][5:7] == ["0.6", "0.8"]

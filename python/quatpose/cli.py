@@ -80,8 +80,8 @@ folder and renamed when complete):
         Uncompressed, each array streamed chunk by chunk.
   .csv  one line per (pair, step):
           pair,step,t,q_x,q_y,q_z,q_w[,p_x,p_y,p_z][,R_00,R_01,...,R_22]
-        (q_w,q_x,q_y,q_z with --scalar-first; R_ij = row i, column j), 17 significant digits
-        for float64, 9 for float32.
+        (q_w,q_x,q_y,q_z with --scalar-first; R_ij = row i, column j), every number with
+        the fewest digits that read back to the same float64 or float32 value.
 """
 
 BEHAVIOUR = """\

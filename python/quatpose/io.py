@@ -39,8 +39,9 @@ Output formats
 positions were given, ``R`` (N, M, 3, 3) rotation matrices (columns are the
 rotated axes) with ``matrices=True``.  ``.csv``: one line per (pair, step):
 ``pair,step,t,q_x,q_y,q_z,q_w[,p_x,p_y,p_z][,R_00,R_01,...,R_22]``
-(``q_w`` first with ``scalar_first``; ``R_ij`` is row i, column j), written
-with round-trip precision (17 significant digits for float64, 9 for float32).
+(``q_w`` first with ``scalar_first``; ``R_ij`` is row i, column j), every
+number with the fewest digits that read back to the same value in its dtype
+(float64 or float32; ``t`` in its own).
 
 Streaming and safety
 --------------------
@@ -480,6 +481,8 @@ def _open_pairs_npz(path: str, scalar_first: bool) -> PairSource:
 # Text of a CSV file is parsed in blocks of about this many bytes: enough for pyarrow to spread a
 # block over its threads, little enough that a block's text and numbers stay a few MiB.
 _CSV_BLOCK_BYTES = 8 << 20
+# Rows of output formatted at a time: about 10 MiB of text at the widest (22 columns).
+_CSV_WRITE_ROWS = 1 << 15
 _UTF8_BOM = b"\xef\xbb\xbf"
 # Bytes a number starts with, and the padding (spaces, tabs) a line may put before it.
 _NUMBER_START = np.zeros(256, dtype=bool)
@@ -1032,26 +1035,40 @@ def csv_output_columns(*, positions: bool, matrices: bool, scalar_first: bool, i
 
 
 class CsvPoseWriter:
-    """Write poses as CSV lines ``index,step,t,q...,p...,R...``, chunk by chunk."""
+    """Write poses as CSV lines ``index,step,t,q...,p...,R...``, chunk by chunk.
+
+    Every number gets the fewest significant digits that read back to the same value in its
+    dtype (pyarrow's formatting, C++): the poses in ``dtype``, ``t`` in its own (float32 stays
+    float32, anything else is written as float64, so absolute float64 times keep their digits
+    next to float32 poses).
+    """
 
     def __init__(self, fileobj, columns: Sequence[str], dtype: Any):
-        self._f = _io.TextIOWrapper(fileobj, encoding="utf-8", newline="\n", write_through=False)
-        self._f.write(",".join(columns) + "\n")
-        digits = 9 if np.dtype(dtype) == np.float32 else 17
-        self._fmt = ["%d", "%d"] + [f"%.{digits}g"] * (len(columns) - 2)
+        self._f = fileobj
+        self._columns = list(columns)
+        self._dtype = np.dtype(dtype)
+        self._f.write((",".join(self._columns) + "\n").encode())
 
     def write(self, first: int, t: np.ndarray, q: np.ndarray, *extra: np.ndarray | None) -> None:
         """Rows for items ``first .. first+n-1``: ``t`` (M,) or (n, M), ``q`` (n, M, 4), extras (n, M, ...)."""
+        pa, pcsv = _arrow()
         n, m = q.shape[:2]
         if n == 0 or m == 0:
             return
-        index = np.repeat(np.arange(first, first + n, dtype=np.float64), m)
-        step = np.tile(np.arange(m, dtype=np.float64), n)
-        tt = np.broadcast_to(np.asarray(t, dtype=np.float64), (n, m)).reshape(-1)
-        parts = [index[:, None], step[:, None], tt[:, None], q.reshape(n * m, -1).astype(np.float64)]
-        parts += [e.reshape(n * m, -1).astype(np.float64) for e in extra if e is not None]
-        np.savetxt(self._f, np.concatenate(parts, axis=1), fmt=self._fmt, delimiter=",")
+        t = np.asarray(t)
+        if t.dtype != np.float32:
+            t = t.astype(np.float64)
+        columns = [np.repeat(np.arange(first, first + n, dtype=np.int64), m),
+                   np.tile(np.arange(m, dtype=np.int64), n),
+                   np.ascontiguousarray(np.broadcast_to(t, (n, m))).reshape(-1)]
+        for block in (q,) + tuple(e for e in extra if e is not None):
+            columns += list(np.ascontiguousarray(np.asarray(block, self._dtype).reshape(n * m, -1).T))
+        table = pa.table(columns, names=self._columns)
+        options = pcsv.WriteOptions(include_header=False)
+        for offset in range(0, table.num_rows, _CSV_WRITE_ROWS):
+            sink = pa.BufferOutputStream()
+            pcsv.write_csv(table.slice(offset, _CSV_WRITE_ROWS), sink, options)
+            self._f.write(sink.getvalue())
 
     def close(self) -> None:
         self._f.flush()
-        self._f.detach()
