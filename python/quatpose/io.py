@@ -26,6 +26,9 @@ frame's x axis, i.e. ``frames0[i, 0, 1]``)::
     f0_xx,f0_xy,f0_xz,f0_yx,f0_yy,f0_yz,f0_zx,f0_zy,f0_zz,f1_xx,...,f1_zz[,p0_x,...,p1_z]
 
 Columns are named, so ``scalar_first`` does not change how a CSV is read.
+The text (UTF-8; lines end in ``\n``, ``\r\n`` or ``\r``) is parsed in
+blocks of whole lines by pyarrow's C++ parser; a block it refuses is parsed
+again line by line, in Python, to name the first bad line.
 
 Keyframes (``quatpose trajectory``), ``.npz``: ``times`` (K,) shared by all
 trajectories or (B, K) one row per trajectory, strictly increasing; ``q``
@@ -50,10 +53,8 @@ Streaming and safety
   (``numpy.savez_compressed``) are decompressed as a stream, chunk by chunk
   (a compressed Fortran-order member is read whole).  The CRC-32 of every
   member is checked as it is read, so a corrupted file is refused even where
-  the damage falls inside the numbers.  A CSV file is read twice, in blocks
-  of whole lines: once to count its lines, once to parse them (pyarrow's C++
-  parser; a block it refuses is parsed again line by line, in Python, to name
-  the first bad line).
+  the damage falls inside the numbers.  A CSV file is read twice: once to
+  count its lines, once to parse them.
 * ``allow_pickle`` is never enabled: headers are parsed without unpickling
   and an array of Python objects is refused before any of its bytes are read.
 * Output goes to a temporary file in the target's folder, written chunk by
