@@ -543,25 +543,6 @@ def test_output_path_checks(tmp_path, monkeypatch):
         qio.check_output_path(tmp_path / "o.npz")
 
 
-def test_csv_writer(tmp_path):
-    q = np.arange(2 * 3 * 4, dtype=np.float64).reshape(2, 3, 4) / 7
-    p = np.ones((2, 3, 3))
-    cols = qio.csv_output_columns(positions=True, matrices=False, scalar_first=True)
-    assert cols[:7] == ["pair", "step", "t", "q_w", "q_x", "q_y", "q_z"]
-    with qio.atomic_output(tmp_path / "o.csv") as f:
-        w = qio.CsvPoseWriter(f, cols, np.float64)
-        w.write(5, np.array([0, 0.5, 1]), q, p)
-        w.close()
-    lines = (tmp_path / "o.csv").read_text().splitlines()
-    assert lines[0] == ",".join(cols)
-    assert len(lines) == 7
-    first = lines[1].split(",")
-    assert first[:3] == ["5", "0", "0"]
-    assert float(first[4]) == q[0, 0, 1]  # round-trip digits
-    back = np.loadtxt(tmp_path / "o.csv", delimiter=",", skiprows=1)
-    np.testing.assert_array_equal(back[:, 3:7], q.reshape(6, 4))
-
-
 def _written(path):
     """The data rows of a CSV output, as lists of field texts."""
     return [line.split(",") for line in path.read_text().splitlines()[1:]]
@@ -608,3 +589,38 @@ def test_csv_writer_float64_times_keep_their_digits_in_a_float32_run(tmp_path):
     assert [float(r[2]) for r in rows] == t.tolist()
     assert rows[0][2] == "1305031040.1"
     assert rows[0][5:7] == ["0.6", "0.8"]
+
+
+def test_csv_bench_script_runs(tmp_path):
+    """bench/csv_io.py on a tiny size: it reads back every row and leaves no scratch files."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parent.parent / "bench" / "csv_io.py"
+    done = subprocess.run([sys.executable, str(script), "--pairs", "300", "--rows", "4800", "--positions",
+                           "--repeats", "1", "--dir", str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.splitlines()
+    assert [line.split(":")[0] for line in lines[1:]] == ["read q+p", "write float64 q+p", "write float32 q+p"]
+    assert "300 rows" in lines[1] and "4,800 rows" in lines[2]
+    assert os.listdir(tmp_path) == []
+
+
+def test_csv_writer(tmp_path):
+    q = np.arange(2 * 3 * 4, dtype=np.float64).reshape(2, 3, 4) / 7
+    p = np.ones((2, 3, 3))
+    cols = qio.csv_output_columns(positions=True, matrices=False, scalar_first=True)
+    assert cols[:7] == ["pair", "step", "t", "q_w", "q_x", "q_y", "q_z"]
+    with qio.atomic_output(tmp_path / "o.csv") as f:
+        w = qio.CsvPoseWriter(f, cols, np.float64)
+        w.write(5, np.array([0, 0.5, 1]), q, p)
+        w.close()
+    lines = (tmp_path / "o.csv").read_text().splitlines()
+    assert lines[0] == ",".join(cols)
+    assert len(lines) == 7
+    first = lines[1].split(",")
+    assert first[:3] == ["5", "0", "0"]
+    assert float(first[4]) == q[0, 0, 1]  # round-trip digits
+    back = np.loadtxt(tmp_path / "o.csv", delimiter=",", skiprows=1)
+    np.testing.assert_array_equal(back[:, 3:7], q.reshape(6, 4))

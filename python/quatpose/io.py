@@ -692,7 +692,8 @@ def _parse_block(name: str, block: _LineBlock, header: list[str]) -> np.ndarray:
 
     pyarrow parses the block; where it refuses, or counts other rows than there are lines (a quoted
     field across lines), the block is parsed again line by line, which names the bad line or, for
-    what Python's ``float`` reads but pyarrow does not (``1_000``), gives the numbers.
+    what Python's csv module and ``float`` read but pyarrow does not (a quoted number after ``, ``,
+    ``1_000``), gives the numbers.
     """
     pa, pcsv = _arrow()
     try:
