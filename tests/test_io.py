@@ -568,12 +568,10 @@ def test_csv_writer_reads_back_bit_for_bit_with_fewest_digits(tmp_path, dtype):
     # what the reader does: parse as float64, round to the compute dtype
     back = np.array([[float(c) for c in r[3:]] for r in rows]).astype(dtype)
     assert back.tobytes() == q.reshape(10, 4).tobytes()  # bit for bit: -0.0, nan, subnormals included
-    t_back = np.array([float(r[2]) for r in rows[:5]]).astype(dtype)
-    assert t_back.tobytes() == t.tobytes()
+    assert [float(r[2]) for r in rows[:5]] == t.astype(np.float64).tolist()  # t is written as float64
     # the fewest digits for the dtype (the old fixed 17 / 9 significant digits wrote 0.10000000000000001)
     short = {np.float64: ["0.1", "0.3333333333333333"], np.float32: ["0.1", "0.33333334"]}[dtype]
     assert rows[0][3:5] == short
-    assert rows[1][2] == str(t[1])  # t in its own dtype: 0.083333336 in float32
 
 
 def test_csv_writer_float64_times_keep_their_digits_in_a_float32_run(tmp_path):

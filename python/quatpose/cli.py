@@ -81,7 +81,8 @@ folder and renamed when complete):
   .csv  one line per (pair, step):
           pair,step,t,q_x,q_y,q_z,q_w[,p_x,p_y,p_z][,R_00,R_01,...,R_22]
         (q_w,q_x,q_y,q_z with --scalar-first; R_ij = row i, column j), every number with
-        the fewest digits that read back to the same float64 or float32 value.
+        the fewest digits that read back to the same value (t as float64, the rest in
+        the output dtype).
 """
 
 BEHAVIOUR = """\

@@ -43,8 +43,8 @@ positions were given, ``R`` (N, M, 3, 3) rotation matrices (columns are the
 rotated axes) with ``matrices=True``.  ``.csv``: one line per (pair, step):
 ``pair,step,t,q_x,q_y,q_z,q_w[,p_x,p_y,p_z][,R_00,R_01,...,R_22]``
 (``q_w`` first with ``scalar_first``; ``R_ij`` is row i, column j), every
-number with the fewest digits that read back to the same value in its dtype
-(float64 or float32; ``t`` in its own).
+number with the fewest digits that read back to the same value: ``t`` as
+float64, the poses in their dtype (float64 or float32).
 
 Streaming and safety
 --------------------
@@ -1039,10 +1039,9 @@ def csv_output_columns(*, positions: bool, matrices: bool, scalar_first: bool, i
 class CsvPoseWriter:
     """Write poses as CSV lines ``index,step,t,q...,p...,R...``, chunk by chunk.
 
-    Every number gets the fewest significant digits that read back to the same value in its
-    dtype (pyarrow's formatting, C++): the poses in ``dtype``, ``t`` in its own (float32 stays
-    float32, anything else is written as float64, so absolute float64 times keep their digits
-    next to float32 poses).
+    Every number gets the fewest significant digits that read back to the same value
+    (pyarrow's formatting, C++): the poses in ``dtype``, ``t`` as float64 whatever ``dtype``,
+    so absolute timestamps keep their digits next to float32 poses.
     """
 
     def __init__(self, fileobj, columns: Sequence[str], dtype: Any):
@@ -1057,12 +1056,9 @@ class CsvPoseWriter:
         n, m = q.shape[:2]
         if n == 0 or m == 0:
             return
-        t = np.asarray(t)
-        if t.dtype != np.float32:
-            t = t.astype(np.float64)
         columns = [np.repeat(np.arange(first, first + n, dtype=np.int64), m),
                    np.tile(np.arange(m, dtype=np.int64), n),
-                   np.ascontiguousarray(np.broadcast_to(t, (n, m))).reshape(-1)]
+                   np.ascontiguousarray(np.broadcast_to(np.asarray(t, np.float64), (n, m))).reshape(-1)]
         for block in (q,) + tuple(e for e in extra if e is not None):
             columns += list(np.ascontiguousarray(np.asarray(block, self._dtype).reshape(n * m, -1).T))
         table = pa.table(columns, names=self._columns)
