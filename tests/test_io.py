@@ -312,6 +312,136 @@ def test_csv_binary_garbage(tmp_path):
         list(qio.open_pairs(path).chunks(2))
 
 
+# The reader parses blocks of text with pyarrow and re-reads a block line by line only to name a bad
+# line; these tests shrink the blocks so that a small file spans many of them.
+
+_Q_HEADER = ",".join(qio.CSV_QUATERNION_COLUMNS)
+
+
+@pytest.fixture(params=[16, 64, 1 << 20], ids=lambda b: f"blocks-{b}B")
+def block_bytes(request, monkeypatch):
+    monkeypatch.setattr(qio, "_CSV_BLOCK_BYTES", request.param)
+    return request.param
+
+
+@pytest.fixture
+def fast_path_only(monkeypatch):
+    """Fail if a block is parsed line by line (the slow path meant for bad lines)."""
+
+    def refuse(*args):
+        raise AssertionError("a valid file took the line-by-line path")
+
+    monkeypatch.setattr(qio, "_parse_lines", refuse)
+
+
+def _layout(n_rows, blanks):
+    """File lines: a '#' header, then n_rows rows with the given blank lines after some rows; the values
+    and the 1-based line number of every row."""
+    values = np.random.default_rng(5).normal(size=(n_rows, 8)).round(3)
+    lines = ["# " + _Q_HEADER]
+    numbers = []
+    for i, row in enumerate(values):
+        lines.append(",".join(repr(float(x)) for x in row))
+        numbers.append(len(lines))
+        lines += blanks.get(i, [])
+    return lines, values, numbers
+
+
+@pytest.mark.parametrize("newline", ["\n", "\r\n", "\r"], ids=["LF", "CRLF", "CR"])
+@pytest.mark.parametrize("final_newline", [True, False], ids=["final-newline", "no-final-newline"])
+def test_csv_blocks_keep_values_and_line_numbers(tmp_path, block_bytes, fast_path_only, newline, final_newline):
+    blanks = {0: [""], 4: ["   ", ",,"], 9: [" , ", "\t"], 17: ["", "", ""]}
+    lines, values, numbers = _layout(23, blanks)
+    text = newline.join(lines) + (newline if final_newline else "")
+    (tmp_path / "p.csv").write_bytes(b"\xef\xbb\xbf" + text.encode())  # with a byte-order mark
+    src = qio.open_pairs(tmp_path / "p.csv")
+    assert src.n == 23
+    chunks, r0, r1, _, _ = _read_all(src, 4)
+    assert [len(c) for c in chunks] == [4, 4, 4, 4, 4, 3]
+    np.testing.assert_array_equal(np.concatenate([r0, r1], axis=1), values)
+    assert np.concatenate([c.lines for c in chunks]).tolist() == numbers
+
+
+def test_csv_padded_numbers_are_not_looked_at_line_by_line(tmp_path, block_bytes, fast_path_only, monkeypatch):
+    """Right-aligned fields (``%12.6f``) are numbers to the vectorized blank-line test too."""
+    looked_at = []
+    is_blank = qio._is_blank
+    monkeypatch.setattr(qio, "_is_blank", lambda raw: looked_at.append(raw) or is_blank(raw))
+    values = np.random.default_rng(6).normal(size=(12, 8)).round(6)
+    rows = [",".join(f"{x:12.6f}" for x in row) for row in values]
+    (tmp_path / "p.csv").write_text("\n".join([_Q_HEADER] + rows + ["", "\t  "]) + "\n")
+    _, r0, r1, _, _ = _read_all(qio.open_pairs(tmp_path / "p.csv"), 5)
+    np.testing.assert_array_equal(np.concatenate([r0, r1], axis=1), values)
+    assert set(looked_at) == {_Q_HEADER.encode(), b"\t  "}
+
+
+def test_csv_line_longer_than_a_block(tmp_path, monkeypatch, fast_path_only):
+    monkeypatch.setattr(qio, "_CSV_BLOCK_BYTES", 16)
+    row = ",".join(["0.000000000000000000000000000001"] * 3 + ["1"] * 5)
+    (tmp_path / "p.csv").write_text(_Q_HEADER + "\n" + row + "\n" + row)
+    _, r0, r1, _, _ = _read_all(qio.open_pairs(tmp_path / "p.csv"), 8)
+    np.testing.assert_array_equal(r0, [[1e-30, 1e-30, 1e-30, 1.0]] * 2)
+
+
+_BAD_NUMBER = "0,0,0,1,0,0.6,x,0.8"
+_SHORT_ROW = "0,0,0,1,0,0.6,0"
+
+
+@pytest.mark.parametrize(
+    "bad_after, final_newline",
+    [(0, True), (1, True), (30, True), (59, False)],
+    ids=["first-line", "first-chunk", "later-chunk", "last-line-without-newline"],
+)
+@pytest.mark.parametrize(
+    "bad, words",
+    [(_BAD_NUMBER, "column q1_z: cannot parse 'x' as a number"), (_SHORT_ROW, "expected 8 fields, got 7")],
+    ids=["number", "fields"],
+)
+@pytest.mark.parametrize("newline", ["\n", "\r\n"], ids=["LF", "CRLF"])
+def test_csv_bad_line_is_named(tmp_path, block_bytes, bad_after, final_newline, bad, words, newline):
+    """60 rows after a '#' header and a blank line; blank lines among them; row ``bad_after`` is bad."""
+    lines, _, numbers = _layout(60, {3: [""], 20: ["  "], 40: ["", ""]})
+    lines.insert(1, "")
+    line = numbers[bad_after] + 1  # after the inserted blank line
+    lines[line - 1] = bad
+    text = newline.join(lines) + (newline if final_newline else "")
+    (tmp_path / "bad.csv").write_bytes(text.encode())
+    with pytest.raises(InputError) as info:
+        list(qio.open_pairs(tmp_path / "bad.csv").chunks(8))
+    assert _message(info).startswith(f"bad.csv, line {line}")
+    assert words in _message(info)
+
+
+def test_csv_first_bad_line_of_a_block_is_named(tmp_path):
+    """A bad number on line 7 comes before a short row on line 8 (both in one block and one chunk)."""
+    rows = ["0,0,0,1,0,0.6,0,0.8"] * 5 + [_BAD_NUMBER, _SHORT_ROW]
+    (tmp_path / "bad.csv").write_text("\n".join([_Q_HEADER] + rows) + "\n")
+    with pytest.raises(InputError, match="line 7, column q1_z: cannot parse 'x'"):
+        list(qio.open_pairs(tmp_path / "bad.csv").chunks(100))
+
+
+def test_csv_what_python_reads_but_pyarrow_refuses_still_reads(tmp_path):
+    """A quoted number after the space that follows a comma: Python's csv module strips the space."""
+    (tmp_path / "q.csv").write_text(_Q_HEADER + '\n0, 0, 0, 1, 0, "0.6", 0, 0.8\n0,0,0,1,0,0,0,1\n')
+    _, r0, r1, _, _ = _read_all(qio.open_pairs(tmp_path / "q.csv"), 10)
+    np.testing.assert_array_equal(r1, [[0, 0.6, 0, 0.8], [0, 0, 0, 1]])
+
+
+@pytest.mark.parametrize("separator, what", [("\t", "tabs"), (" ", "spaces"), ("  ", "spaces"), (";", "semicolons")])
+def test_csv_other_separator_is_named(tmp_path, separator, what):
+    header = separator.join(qio.CSV_QUATERNION_COLUMNS)
+    row = separator.join("0 0 0 1 0 0.6 0 0.8".split())
+    (tmp_path / "sep.csv").write_text("\n" + header + "\n" + row + "\n")
+    with pytest.raises(InputError) as info:
+        qio.open_pairs(tmp_path / "sep.csv")
+    assert _message(info) == f"sep.csv, line 2: columns must be separated by commas, not {what}"
+    # a comma header over rows separated otherwise: named at the first such row
+    (tmp_path / "rows.csv").write_text(_Q_HEADER + "\n0,0,0,1,0,0.6,0,0.8\n" + row + "\n")
+    with pytest.raises(InputError) as info:
+        list(qio.open_pairs(tmp_path / "rows.csv").chunks(10))
+    assert _message(info) == f"rows.csv, line 3: columns must be separated by commas, not {what}"
+
+
 # --------------------------------------------------------------------------- keyframes
 
 
@@ -482,6 +612,68 @@ def test_output_path_checks(tmp_path, monkeypatch):
         qio.check_output_path(tmp_path / "o.npz")
 
 
+def _written(path):
+    """The data rows of a CSV output, as lists of field texts."""
+    return [line.split(",") for line in path.read_text().splitlines()[1:]]
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_csv_writer_reads_back_bit_for_bit_with_fewest_digits(tmp_path, dtype):
+    special = [0.1, 1 / 3, -0.0, 5e-324, 2.2250738585072014e-308, 1e-30, 1.7976931348623157e308, 123456789.0,
+               np.nan, np.inf, -np.inf, 1.0]
+    rng = np.random.default_rng(7)
+    wide = rng.normal(size=28) * 10.0 ** rng.integers(-30, 30, 28)
+    with np.errstate(over="ignore"):
+        q = np.concatenate([special, wide]).astype(dtype).reshape(2, 5, 4)
+    cols = qio.csv_output_columns(positions=False, matrices=False, scalar_first=False)
+    t = np.linspace(0, 1, 5, dtype=dtype) / dtype(3)
+    with qio.atomic_output(tmp_path / "o.csv") as f:
+        w = qio.CsvPoseWriter(f, cols, dtype)
+        w.write(0, t, q[:1])
+        w.write(1, t, q[1:])
+        w.close()
+    rows = _written(tmp_path / "o.csv")
+    assert [r[:2] for r in rows] == [[str(i), str(j)] for i in range(2) for j in range(5)]
+    # what the reader does: parse as float64, round to the compute dtype
+    back = np.array([[float(c) for c in r[3:]] for r in rows]).astype(dtype)
+    assert back.tobytes() == q.reshape(10, 4).tobytes()  # bit for bit: -0.0, nan, subnormals included
+    assert [float(r[2]) for r in rows[:5]] == t.astype(np.float64).tolist()  # t is written as float64
+    # the fewest digits for the dtype (the old fixed 17 / 9 significant digits wrote 0.10000000000000001)
+    short = {np.float64: ["0.1", "0.3333333333333333"], np.float32: ["0.1", "0.33333334"]}[dtype]
+    assert rows[0][3:5] == short
+
+
+def test_csv_writer_float64_times_keep_their_digits_in_a_float32_run(tmp_path):
+    """Absolute float64 timestamps next to float32 poses: t is written as float64."""
+    t = 1305031040.1 + np.arange(4) / 30
+    q = np.tile(np.array([0, 0, 0.6, 0.8], np.float32), (1, 4, 1))
+    cols = qio.csv_output_columns(positions=False, matrices=False, scalar_first=False)
+    with qio.atomic_output(tmp_path / "o.csv") as f:
+        w = qio.CsvPoseWriter(f, cols, np.float32)
+        w.write(0, t, q)
+        w.close()
+    rows = _written(tmp_path / "o.csv")
+    assert [float(r[2]) for r in rows] == t.tolist()
+    assert rows[0][2] == "1305031040.1"
+    assert rows[0][5:7] == ["0.6", "0.8"]
+
+
+def test_csv_bench_script_runs(tmp_path):
+    """bench/csv_io.py on a tiny size: it reads back every row and leaves no scratch files."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parent.parent / "bench" / "csv_io.py"
+    done = subprocess.run([sys.executable, str(script), "--pairs", "300", "--rows", "4800", "--positions",
+                           "--repeats", "1", "--dir", str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.splitlines()
+    assert [line.split(":")[0] for line in lines[1:]] == ["read q+p", "write float64 q+p", "write float32 q+p"]
+    assert "300 rows" in lines[1] and "4,800 rows" in lines[2]
+    assert os.listdir(tmp_path) == []
+
+
 def test_csv_writer(tmp_path):
     q = np.arange(2 * 3 * 4, dtype=np.float64).reshape(2, 3, 4) / 7
     p = np.ones((2, 3, 3))
@@ -496,7 +688,7 @@ def test_csv_writer(tmp_path):
     assert len(lines) == 7
     first = lines[1].split(",")
     assert first[:3] == ["5", "0", "0"]
-    assert float(first[4]) == q[0, 0, 1]  # 17 significant digits: exact round trip
+    assert float(first[4]) == q[0, 0, 1]  # round-trip digits
     back = np.loadtxt(tmp_path / "o.csv", delimiter=",", skiprows=1)
     np.testing.assert_array_equal(back[:, 3:7], q.reshape(6, 4))
 

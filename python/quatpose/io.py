@@ -26,6 +26,9 @@ frame's x axis, i.e. ``frames0[i, 0, 1]``)::
     f0_xx,f0_xy,f0_xz,f0_yx,f0_yy,f0_yz,f0_zx,f0_zy,f0_zz,f1_xx,...,f1_zz[,p0_x,...,p1_z]
 
 Columns are named, so ``scalar_first`` does not change how a CSV is read.
+The text (UTF-8; lines end in ``\n``, ``\r\n`` or ``\r``) is parsed in
+blocks of whole lines by pyarrow's C++ parser; a block it refuses is parsed
+again line by line, in Python, to name the first bad line.
 
 Keyframes (``quatpose trajectory``), ``.npz``: ``times`` (K,) shared by all
 trajectories or (B, K) one row per trajectory, strictly increasing; ``q``
@@ -39,8 +42,9 @@ Output formats
 ``q`` (N, M, 4), ``p`` (N, M, 3) when positions were given, ``R`` (N, M, 3, 3) rotation matrices (columns are the
 rotated axes) with ``matrices=True``.  ``.csv``: one line per (pair, step):
 ``pair,step,t,q_x,q_y,q_z,q_w[,p_x,p_y,p_z][,R_00,R_01,...,R_22]``
-(``q_w`` first with ``scalar_first``; ``R_ij`` is row i, column j), written
-with round-trip precision (17 significant digits for float64 and for ``t``, 9 for float32).
+(``q_w`` first with ``scalar_first``; ``R_ij`` is row i, column j), every
+number with the fewest digits that read back to the same value: ``t`` as
+float64, the poses in their dtype (float64 or float32).
 
 Streaming and safety
 --------------------
@@ -479,11 +483,35 @@ def _open_pairs_npz(path: str, scalar_first: bool) -> PairSource:
     return PairSource(path, kind, int(n), dtype, has_p, chunks)
 
 
-def _open_text(path: str):
+# Text of a CSV file is parsed in blocks of about this many bytes: enough for pyarrow to spread a
+# block over its threads, little enough that a block's text and numbers stay a few MiB.
+_CSV_BLOCK_BYTES = 8 << 20
+# Rows of output formatted at a time: about 10 MiB of text at the widest (22 columns).
+_CSV_WRITE_ROWS = 1 << 15
+_UTF8_BOM = b"\xef\xbb\xbf"
+# Bytes a number starts with, and the padding (spaces, tabs) a line may put before it.
+_NUMBER_START = np.zeros(256, dtype=bool)
+_NUMBER_START[np.frombuffer(b"0123456789+-.", dtype=np.uint8)] = True
+_PADDING = np.zeros(256, dtype=bool)
+_PADDING[np.frombuffer(b" \t", dtype=np.uint8)] = True
+# Widest padding stepped over in NumPy; a line padded more is looked at on its own.
+_MAX_PADDING = 64
+
+
+def _arrow():
+    """pyarrow and its CSV module, imported on first use: only CSV files need them, and importing
+    them takes longer than the rest of quatpose's file layer."""
+    import pyarrow
+    import pyarrow.csv
+
+    return pyarrow, pyarrow.csv
+
+
+def _open_binary(path: str):
     try:
         if os.path.isdir(path):
             raise InputError(f"input is a folder, not a file: {path}")
-        return open(path, newline="", encoding="utf-8-sig")
+        return open(path, "rb")
     except FileNotFoundError:
         raise InputError(f"input file not found: {path}") from None
     except PermissionError:
@@ -492,34 +520,148 @@ def _open_text(path: str):
         raise InputError(f"cannot read {path}: {exc.strerror or exc}") from None
 
 
-def _csv_rows(path: str) -> Iterator[tuple[int, list[str]]]:
-    """(line number, fields) of the non-blank lines of a CSV file, with a clear error for bad text."""
-    name = os.path.basename(path)
-    with _open_text(path) as f:
-        reader = csv.reader(f, skipinitialspace=True)
-        while True:
-            try:
-                row = next(reader)
-            except StopIteration:
+def _normalize_line_ends(text: bytes) -> bytes:
+    if b"\r" in text:
+        return text.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+    return text
+
+
+def _text_blocks(path: str, block_bytes: int) -> Iterator[bytes]:
+    """Consecutive blocks of whole lines of a file.
+
+    ``\\r\\n`` and a lone ``\\r`` end a line as ``\\n`` does (as in Python's csv module), and all
+    three become ``\\n``; only the file's last line may lack one.  A UTF-8 byte-order mark at the
+    start is dropped.
+    """
+    with _open_binary(path) as f:
+        data = f.read(block_bytes)
+        if data.startswith(_UTF8_BOM):
+            data = data[len(_UTF8_BOM):]
+        while data:
+            more = f.read(block_bytes)
+            if not more:
+                yield _normalize_line_ends(data)
                 return
-            except UnicodeDecodeError:
-                raise InputError(f"{name}, line {reader.line_num + 1}: not UTF-8 text (is this really a CSV file?)") from None
-            except csv.Error as exc:
-                raise InputError(f"{name}, line {reader.line_num}: {_exc_text(exc)}") from None
-            if not row or all(not cell.strip() for cell in row):
+            # cut after the last line end; a final \r may be the first half of \r\n
+            cut = max(data.rfind(b"\n"), data.rfind(b"\r", 0, len(data) - 1)) + 1
+            if cut == 0:  # one line longer than a block: read on
+                data += more
                 continue
-            yield reader.line_num, row
+            yield _normalize_line_ends(data[:cut])
+            data = data[cut:] + more
+
+
+def _csv_fields(name: str, line: int, raw: bytes) -> list[str]:
+    """The fields of one line, as Python's csv module splits them."""
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise InputError(f"{name}, line {line}: not UTF-8 text (is this really a CSV file?)") from None
+    try:
+        return next(csv.reader([text], skipinitialspace=True), [])
+    except csv.Error as exc:
+        raise InputError(f"{name}, line {line}: {_exc_text(exc)}") from None
+
+
+def _is_blank(raw: bytes) -> bool:
+    """A line of nothing but whitespace and commas, skipped like an empty one."""
+    try:
+        fields = next(csv.reader([raw.decode("utf-8", "replace")]), [])
+    except csv.Error:
+        return False  # the parser names the line
+    return all(not cell.strip() for cell in fields)
+
+
+@dataclass
+class _LineBlock:
+    """The non-blank lines of one block of text: line ``numbers[i]`` is ``text[starts[i]:ends[i]]``."""
+
+    text: bytes
+    starts: np.ndarray
+    ends: np.ndarray
+    numbers: np.ndarray
+
+    def line(self, i: int) -> bytes:
+        return self.text[self.starts[i]:self.ends[i]]
+
+    def take(self, which: np.ndarray | slice) -> "_LineBlock":
+        """The lines that ``which`` (a mask or a slice of the lines) selects."""
+        return _LineBlock(self.text, self.starts[which], self.ends[which], self.numbers[which])
+
+    def joined(self) -> bytes:
+        """The lines, one per ``\\n``-separated piece (runs of consecutive lines are sliced whole)."""
+        if not len(self.numbers):
+            return b""
+        gaps = np.flatnonzero(self.starts[1:] != self.ends[:-1] + 1) + 1
+        run_starts = self.starts[np.concatenate(([0], gaps))].tolist()
+        run_ends = self.ends[np.concatenate((gaps - 1, [len(self.ends) - 1]))].tolist()
+        return b"\n".join([self.text[s:e] for s, e in zip(run_starts, run_ends)])
+
+
+def _blank_lines(text: bytes, codes: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """Which lines of a block are blank (mask).  A line whose first byte after its padding can start
+    a number is not; the few others (``nan``, a header, garbage) are looked at one by one."""
+    blank = ends == starts
+    head = starts.copy()  # first byte after the padding
+    padded = np.flatnonzero(~blank & _PADDING[codes[starts]])
+    for _ in range(_MAX_PADDING):
+        if not len(padded):
+            break
+        head[padded] += 1
+        inside = head[padded] < ends[padded]
+        padded = padded[inside][_PADDING[codes[head[padded[inside]]]]]
+    number = (head < ends) & _NUMBER_START[codes[np.minimum(head, len(codes) - 1)]]
+    for i in np.flatnonzero(~blank & ~number).tolist():
+        blank[i] = _is_blank(text[starts[i]:ends[i]])
+    return blank
+
+
+def _line_blocks(path: str) -> Iterator[_LineBlock]:
+    """The non-blank lines of a file, block by block (line numbers count every line, blank or not)."""
+    first = 1
+    for text in _text_blocks(path, _CSV_BLOCK_BYTES):
+        codes = np.frombuffer(text, dtype=np.uint8)
+        ends = np.flatnonzero(codes == ord("\n"))
+        if not text.endswith(b"\n"):
+            ends = np.append(ends, len(text))
+        starts = np.concatenate(([0], ends[:-1] + 1))
+        blank = _blank_lines(text, codes, starts, ends)
+        keep = ~blank
+        yield _LineBlock(text, starts[keep], ends[keep], first + np.flatnonzero(keep))
+        first += len(ends)
+
+
+def _other_separator(text: str, fits: Callable[[list[str]], bool]) -> str | None:
+    """The name of the separator (tabs, semicolons, spaces) that splits ``text`` into fields ``fits``
+    accepts, or None: what a line meant as CSV used instead of commas."""
+    for separator, what in (("\t", "tabs"), (";", "semicolons"), (None, "spaces")):
+        fields = text.split(separator)
+        if len(fields) > 1 and fits(fields):
+            return what
+    return None
+
+
+def _header_names(fields: list[str]) -> list[str]:
+    names = [c.strip().lower() for c in fields]
+    if names and names[0].startswith("#"):
+        names[0] = names[0].lstrip("#").strip()
+    return names
 
 
 def _csv_header(path: str, known: Sequence[str]) -> tuple[int, list[str]]:
     """The header line number and its lowercased column names."""
     name = os.path.basename(path)
-    for line, row in _csv_rows(path):
-        names = [c.strip().lower() for c in row]
-        if names and names[0].startswith("#"):
-            names[0] = names[0].lstrip("#").strip()
+    for block in _line_blocks(path):
+        if not len(block.numbers):
+            continue
+        line, raw = int(block.numbers[0]), block.line(0)
+        fields = _csv_fields(name, line, raw)
+        names = _header_names(fields)
         if not any(c in known for c in names):
-            preview = ",".join(row)[:60]
+            separator = _other_separator(raw.decode("utf-8"), lambda f: any(c in known for c in _header_names(f)))
+            if separator:
+                raise InputError(f"{name}, line {line}: columns must be separated by commas, not {separator}")
+            preview = ",".join(fields)[:60]
             raise InputError(
                 f"{name}, line {line}: expected a header line naming the columns "
                 f"(q0_x,q0_y,q0_z,q0_w,q1_x,... or f0_xx,...,f1_zz), got {preview!r}"
@@ -530,21 +672,69 @@ def _csv_header(path: str, known: Sequence[str]) -> tuple[int, list[str]]:
     raise InputError(f"{name} has no header line (only blank lines)")
 
 
-def _parse_block(name: str, rows: list[list[str]], lines: list[int], ncols: int, header: list[str]) -> np.ndarray:
-    for row, line in zip(rows, lines):
-        if len(row) != ncols:
-            raise InputError(f"{name}, line {line}: expected {ncols} fields, got {len(row)}")
-    try:
-        return np.array(rows, dtype=np.float64)
-    except ValueError:
-        pass
-    for row, line in zip(rows, lines):
-        for col, cell in zip(header, row):
+def _parse_lines(name: str, block: _LineBlock, header: list[str]) -> np.ndarray:
+    """The numbers of a block parsed line by line: slow, but it names the first line that is wrong."""
+    values = np.empty((len(block.numbers), len(header)))
+    for i, line in enumerate(block.numbers.tolist()):
+        raw = block.line(i)
+        fields = _csv_fields(name, line, raw)
+        if len(fields) != len(header):
+            separator = len(fields) == 1 and _other_separator(raw.decode("utf-8"), lambda f: len(f) == len(header))
+            if separator:
+                raise InputError(f"{name}, line {line}: columns must be separated by commas, not {separator}")
+            raise InputError(f"{name}, line {line}: expected {len(header)} fields, got {len(fields)}")
+        for j, (col, cell) in enumerate(zip(header, fields)):
             try:
-                float(cell)
+                values[i, j] = float(cell)
             except ValueError:
                 raise InputError(f"{name}, line {line}, column {col}: cannot parse {cell.strip()!r} as a number") from None
-    return np.array([[float(c) for c in row] for row in rows], dtype=np.float64)
+    return values
+
+
+def _parse_block(name: str, block: _LineBlock, header: list[str]) -> np.ndarray:
+    """The numbers of a block's lines, (lines, columns) float64, in header order.
+
+    pyarrow parses the block; where it refuses, or counts other rows than there are lines (a quoted
+    field across lines), the block is parsed again line by line, which names the bad line or, for
+    what Python's csv module and ``float`` read but pyarrow does not (a quoted number after ``, ``,
+    ``1_000``), gives the numbers.
+    """
+    pa, pcsv = _arrow()
+    try:
+        table = pcsv.read_csv(
+            pa.py_buffer(block.joined()),
+            read_options=pcsv.ReadOptions(column_names=header),
+            parse_options=pcsv.ParseOptions(delimiter=","),
+            convert_options=pcsv.ConvertOptions(column_types={c: pa.float64() for c in header}, null_values=[],
+                                                quoted_strings_can_be_null=False),
+        )
+    except pa.ArrowInvalid:
+        return _parse_lines(name, block, header)
+    if table.num_rows != len(block.numbers):
+        return _parse_lines(name, block, header)
+    values = np.empty((table.num_rows, len(header)))
+    for j in range(len(header)):
+        values[:, j] = table.column(j).to_numpy()
+    return values
+
+
+def _regroup(pieces: Iterable[tuple[np.ndarray, np.ndarray]], size: int) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """Consecutive (rows, line numbers) pieces regrouped into ``size`` rows each (the last may be fewer)."""
+    pending: list[tuple[np.ndarray, np.ndarray]] = []
+    have = 0
+    for piece in pieces:
+        pending.append(piece)
+        have += len(piece[0])
+        if have >= size:
+            values = np.concatenate([v for v, _ in pending])
+            lines = np.concatenate([ln for _, ln in pending])
+            whole = have - have % size
+            for i in range(0, whole, size):
+                yield values[i:i + size], lines[i:i + size]
+            pending = [(values[whole:], lines[whole:])]
+            have -= whole
+    if have:
+        yield np.concatenate([v for v, _ in pending]), np.concatenate([ln for _, ln in pending])
 
 
 def _open_pairs_csv(path: str) -> PairSource:
@@ -582,37 +772,29 @@ def _open_pairs_csv(path: str) -> PairSource:
     takep0 = [index[c] for c in CSV_POSITION_COLUMNS[:3]] if has_p else []
     takep1 = [index[c] for c in CSV_POSITION_COLUMNS[3:]] if has_p else []
     shape = (4,) if has_q else (3, 3)
-    n = sum(1 for _ in _csv_rows(path)) - 1
+    n = sum(int(np.count_nonzero(block.numbers > header_line)) for block in _line_blocks(path))
+
+    def parsed() -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        """(numbers, line numbers) of the data lines, block by block."""
+        left = n  # a file that grew since it was counted: the rest is ignored
+        for block in _line_blocks(path):
+            block = block.take(block.numbers > header_line).take(slice(0, left))
+            if len(block.numbers):
+                yield _parse_block(name, block, header), block.numbers
+                left -= len(block.numbers)
+            if not left:
+                return
 
     def chunks(size: int, out_dtype: np.dtype) -> Iterator[PairChunk]:
-        rows: list[list[str]] = []
-        lines: list[int] = []
         start = 0
-        count = 0
-
-        def emit() -> PairChunk:
-            block = _parse_block(name, rows, lines, len(header), header)
-            k = len(block)
-            r0 = block[:, take0].reshape((k,) + shape).astype(out_dtype)
-            r1 = block[:, take1].reshape((k,) + shape).astype(out_dtype)
-            p0 = block[:, takep0].astype(out_dtype) if has_p else None
-            p1 = block[:, takep1].astype(out_dtype) if has_p else None
-            return PairChunk(start, r0, r1, p0, p1, np.array(lines))
-
-        body = _csv_rows(path)
-        next(body)  # the header
-        for line, row in body:
-            if count == n:
-                break  # the file grew since it was counted: ignore the rest
-            rows.append(row)
-            lines.append(line)
-            count += 1
-            if len(rows) == size:
-                yield emit()
-                start += len(rows)
-                rows, lines = [], []
-        if rows:
-            yield emit()
+        for values, lines in _regroup(parsed(), size):
+            k = len(values)
+            r0 = values[:, take0].reshape((k,) + shape).astype(out_dtype, copy=False)
+            r1 = values[:, take1].reshape((k,) + shape).astype(out_dtype, copy=False)
+            p0 = values[:, takep0].astype(out_dtype, copy=False) if has_p else None
+            p1 = values[:, takep1].astype(out_dtype, copy=False) if has_p else None
+            yield PairChunk(start, r0, r1, p0, p1, lines)
+            start += k
 
     return PairSource(path, kind, n, np.dtype(np.float64), has_p, chunks)
 
@@ -909,27 +1091,37 @@ def csv_output_columns(*, positions: bool, matrices: bool, scalar_first: bool, i
 
 
 class CsvPoseWriter:
-    """Write poses as CSV lines ``index,step,t,q...,p...,R...``, chunk by chunk."""
+    """Write poses as CSV lines ``index,step,t,q...,p...,R...``, chunk by chunk.
+
+    Every number gets the fewest significant digits that read back to the same value
+    (pyarrow's formatting, C++): the poses in ``dtype``, ``t`` as float64 whatever ``dtype``,
+    so absolute timestamps keep their digits next to float32 poses.
+    """
 
     def __init__(self, fileobj, columns: Sequence[str], dtype: Any):
-        self._f = _io.TextIOWrapper(fileobj, encoding="utf-8", newline="\n", write_through=False)
-        self._f.write(",".join(columns) + "\n")
-        digits = 9 if np.dtype(dtype) == np.float32 else 17
-        self._fmt = ["%d", "%d", "%.17g"] + [f"%.{digits}g"] * (len(columns) - 3)  # times are float64
+        self._f = fileobj
+        self._columns = list(columns)
+        self._dtype = np.dtype(dtype)
+        self._f.write((",".join(self._columns) + "\n").encode())
 
     def write(self, first: int, t: np.ndarray, q: np.ndarray, *extra: np.ndarray | None, first_step: int = 0) -> None:
         """Rows for items ``first .. first+n-1``, steps ``first_step ..``: ``t`` (M,) or (n, M), ``q`` (n, M, 4),
         extras (n, M, ...)."""
+        pa, pcsv = _arrow()
         n, m = q.shape[:2]
         if n == 0 or m == 0:
             return
-        index = np.repeat(np.arange(first, first + n, dtype=np.float64), m)
-        step = np.tile(np.arange(first_step, first_step + m, dtype=np.float64), n)
-        tt = np.broadcast_to(np.asarray(t, dtype=np.float64), (n, m)).reshape(-1)
-        parts = [index[:, None], step[:, None], tt[:, None], q.reshape(n * m, -1).astype(np.float64)]
-        parts += [e.reshape(n * m, -1).astype(np.float64) for e in extra if e is not None]
-        np.savetxt(self._f, np.concatenate(parts, axis=1), fmt=self._fmt, delimiter=",")
+        columns = [np.repeat(np.arange(first, first + n, dtype=np.int64), m),
+                   np.tile(np.arange(first_step, first_step + m, dtype=np.int64), n),
+                   np.ascontiguousarray(np.broadcast_to(np.asarray(t, np.float64), (n, m))).reshape(-1)]
+        for block in (q,) + tuple(e for e in extra if e is not None):
+            columns += list(np.ascontiguousarray(np.asarray(block, self._dtype).reshape(n * m, -1).T))
+        table = pa.table(columns, names=self._columns)
+        options = pcsv.WriteOptions(include_header=False)
+        for offset in range(0, table.num_rows, _CSV_WRITE_ROWS):
+            sink = pa.BufferOutputStream()
+            pcsv.write_csv(table.slice(offset, _CSV_WRITE_ROWS), sink, options)
+            self._f.write(sink.getvalue())
 
     def close(self) -> None:
         self._f.flush()
-        self._f.detach()
