@@ -204,7 +204,7 @@ def test_results_go_to_the_current_folder_or_out_never_the_checkout(tmp_path, mo
     # the checkout's own script is the one told to write into bench/results
     proc = subprocess.run([sys.executable, str(SCRIPT), "--help"], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
-    assert str(ROOT / "bench" / "results") in " ".join(proc.stdout.split())
+    assert str(ROOT / "bench" / "results").replace(" ", "") in "".join(proc.stdout.split())  # argparse wraps at spaces and hyphens
 
 
 @pytest.mark.parametrize("entry", ["quatpose", "script"])
