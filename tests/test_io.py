@@ -312,6 +312,136 @@ def test_csv_binary_garbage(tmp_path):
         list(qio.open_pairs(path).chunks(2))
 
 
+# The reader parses blocks of text with pyarrow and re-reads a block line by line only to name a bad
+# line; these tests shrink the blocks so that a small file spans many of them.
+
+_Q_HEADER = ",".join(qio.CSV_QUATERNION_COLUMNS)
+
+
+@pytest.fixture(params=[16, 64, 1 << 20], ids=lambda b: f"blocks-{b}B")
+def block_bytes(request, monkeypatch):
+    monkeypatch.setattr(qio, "_CSV_BLOCK_BYTES", request.param)
+    return request.param
+
+
+@pytest.fixture
+def fast_path_only(monkeypatch):
+    """Fail if a block is parsed line by line (the slow path meant for bad lines)."""
+
+    def refuse(*args):
+        raise AssertionError("a valid file took the line-by-line path")
+
+    monkeypatch.setattr(qio, "_parse_lines", refuse)
+
+
+def _layout(n_rows, blanks):
+    """File lines: a '#' header, then n_rows rows with the given blank lines after some rows; the values
+    and the 1-based line number of every row."""
+    values = np.random.default_rng(5).normal(size=(n_rows, 8)).round(3)
+    lines = ["# " + _Q_HEADER]
+    numbers = []
+    for i, row in enumerate(values):
+        lines.append(",".join(repr(float(x)) for x in row))
+        numbers.append(len(lines))
+        lines += blanks.get(i, [])
+    return lines, values, numbers
+
+
+@pytest.mark.parametrize("newline", ["\n", "\r\n", "\r"], ids=["LF", "CRLF", "CR"])
+@pytest.mark.parametrize("final_newline", [True, False], ids=["final-newline", "no-final-newline"])
+def test_csv_blocks_keep_values_and_line_numbers(tmp_path, block_bytes, fast_path_only, newline, final_newline):
+    blanks = {0: [""], 4: ["   ", ",,"], 9: [" , ", "\t"], 17: ["", "", ""]}
+    lines, values, numbers = _layout(23, blanks)
+    text = newline.join(lines) + (newline if final_newline else "")
+    (tmp_path / "p.csv").write_bytes(b"\xef\xbb\xbf" + text.encode())  # with a byte-order mark
+    src = qio.open_pairs(tmp_path / "p.csv")
+    assert src.n == 23
+    chunks, r0, r1, _, _ = _read_all(src, 4)
+    assert [len(c) for c in chunks] == [4, 4, 4, 4, 4, 3]
+    np.testing.assert_array_equal(np.concatenate([r0, r1], axis=1), values)
+    assert np.concatenate([c.lines for c in chunks]).tolist() == numbers
+
+
+def test_csv_padded_numbers_are_not_looked_at_line_by_line(tmp_path, block_bytes, fast_path_only, monkeypatch):
+    """Right-aligned fields (``%12.6f``) are numbers to the vectorized blank-line test too."""
+    looked_at = []
+    is_blank = qio._is_blank
+    monkeypatch.setattr(qio, "_is_blank", lambda raw: looked_at.append(raw) or is_blank(raw))
+    values = np.random.default_rng(6).normal(size=(12, 8)).round(6)
+    rows = [",".join(f"{x:12.6f}" for x in row) for row in values]
+    (tmp_path / "p.csv").write_text("\n".join([_Q_HEADER] + rows + ["", "\t  "]) + "\n")
+    _, r0, r1, _, _ = _read_all(qio.open_pairs(tmp_path / "p.csv"), 5)
+    np.testing.assert_array_equal(np.concatenate([r0, r1], axis=1), values)
+    assert set(looked_at) == {_Q_HEADER.encode(), b"\t  "}
+
+
+def test_csv_line_longer_than_a_block(tmp_path, monkeypatch, fast_path_only):
+    monkeypatch.setattr(qio, "_CSV_BLOCK_BYTES", 16)
+    row = ",".join(["0.000000000000000000000000000001"] * 3 + ["1"] * 5)
+    (tmp_path / "p.csv").write_text(_Q_HEADER + "\n" + row + "\n" + row)
+    _, r0, r1, _, _ = _read_all(qio.open_pairs(tmp_path / "p.csv"), 8)
+    np.testing.assert_array_equal(r0, [[1e-30, 1e-30, 1e-30, 1.0]] * 2)
+
+
+_BAD_NUMBER = "0,0,0,1,0,0.6,x,0.8"
+_SHORT_ROW = "0,0,0,1,0,0.6,0"
+
+
+@pytest.mark.parametrize(
+    "bad_after, final_newline",
+    [(0, True), (1, True), (30, True), (59, False)],
+    ids=["first-line", "first-chunk", "later-chunk", "last-line-without-newline"],
+)
+@pytest.mark.parametrize(
+    "bad, words",
+    [(_BAD_NUMBER, "column q1_z: cannot parse 'x' as a number"), (_SHORT_ROW, "expected 8 fields, got 7")],
+    ids=["number", "fields"],
+)
+@pytest.mark.parametrize("newline", ["\n", "\r\n"], ids=["LF", "CRLF"])
+def test_csv_bad_line_is_named(tmp_path, block_bytes, bad_after, final_newline, bad, words, newline):
+    """60 rows after a '#' header and a blank line; blank lines among them; row ``bad_after`` is bad."""
+    lines, _, numbers = _layout(60, {3: [""], 20: ["  "], 40: ["", ""]})
+    lines.insert(1, "")
+    line = numbers[bad_after] + 1  # after the inserted blank line
+    lines[line - 1] = bad
+    text = newline.join(lines) + (newline if final_newline else "")
+    (tmp_path / "bad.csv").write_bytes(text.encode())
+    with pytest.raises(InputError) as info:
+        list(qio.open_pairs(tmp_path / "bad.csv").chunks(8))
+    assert _message(info).startswith(f"bad.csv, line {line}")
+    assert words in _message(info)
+
+
+def test_csv_first_bad_line_of_a_block_is_named(tmp_path):
+    """A bad number on line 7 comes before a short row on line 8 (both in one block and one chunk)."""
+    rows = ["0,0,0,1,0,0.6,0,0.8"] * 5 + [_BAD_NUMBER, _SHORT_ROW]
+    (tmp_path / "bad.csv").write_text("\n".join([_Q_HEADER] + rows) + "\n")
+    with pytest.raises(InputError, match="line 7, column q1_z: cannot parse 'x'"):
+        list(qio.open_pairs(tmp_path / "bad.csv").chunks(100))
+
+
+def test_csv_what_python_reads_but_pyarrow_refuses_still_reads(tmp_path):
+    """A quoted number after the space that follows a comma: Python's csv module strips the space."""
+    (tmp_path / "q.csv").write_text(_Q_HEADER + '\n0, 0, 0, 1, 0, "0.6", 0, 0.8\n0,0,0,1,0,0,0,1\n')
+    _, r0, r1, _, _ = _read_all(qio.open_pairs(tmp_path / "q.csv"), 10)
+    np.testing.assert_array_equal(r1, [[0, 0.6, 0, 0.8], [0, 0, 0, 1]])
+
+
+@pytest.mark.parametrize("separator, what", [("\t", "tabs"), (" ", "spaces"), ("  ", "spaces"), (";", "semicolons")])
+def test_csv_other_separator_is_named(tmp_path, separator, what):
+    header = separator.join(qio.CSV_QUATERNION_COLUMNS)
+    row = separator.join("0 0 0 1 0 0.6 0 0.8".split())
+    (tmp_path / "sep.csv").write_text("\n" + header + "\n" + row + "\n")
+    with pytest.raises(InputError) as info:
+        qio.open_pairs(tmp_path / "sep.csv")
+    assert _message(info) == f"sep.csv, line 2: columns must be separated by commas, not {what}"
+    # a comma header over rows separated otherwise: named at the first such row
+    (tmp_path / "rows.csv").write_text(_Q_HEADER + "\n0,0,0,1,0,0.6,0,0.8\n" + row + "\n")
+    with pytest.raises(InputError) as info:
+        list(qio.open_pairs(tmp_path / "rows.csv").chunks(10))
+    assert _message(info) == f"rows.csv, line 3: columns must be separated by commas, not {what}"
+
+
 # --------------------------------------------------------------------------- keyframes
 
 
@@ -339,6 +469,31 @@ def test_keyframes(tmp_path):
         qio.open_keyframes(tmp_path / "bad3.npz")
 
 
+def test_keyframe_times_stay_float64_and_refusals_name_index_and_values(tmp_path):
+    """TUM-style times survive float32 rotations; a refusal names the index, the values and the trajectory."""
+    import quatpose
+
+    times = 1305031040.10 + 0.03 * np.arange(100)
+    q = quatpose.random((2, 100), np.float32, seed=3)
+    np.savez(tmp_path / "k.npz", times=times, q=q)
+    (start, got, rot, _), = qio.open_keyframes(tmp_path / "k.npz").chunks(2, np.float32)
+    assert got.dtype == np.float64 and rot.dtype == np.float32
+    np.testing.assert_array_equal(got, times)
+    dup = np.stack([times, times])
+    dup[1, 78] = dup[1, 77]
+    np.savez(tmp_path / "keys_dup.npz", times=dup, q=q)
+    with pytest.raises(InputError) as info:
+        qio.open_keyframes(tmp_path / "keys_dup.npz")
+    assert _message(info) == (f"keys_dup.npz: `times` must be strictly increasing per trajectory, but "
+                              f"times[1, 78] = {float(dup[1, 77])!r} <= times[1, 77] = {float(dup[1, 77])!r} "
+                              f"(trajectory 1).")
+    dup[1, 77] = np.nan
+    np.savez(tmp_path / "keys_nan.npz", times=dup, q=q)
+    with pytest.raises(InputError) as info:
+        qio.open_keyframes(tmp_path / "keys_nan.npz")
+    assert _message(info) == "keys_nan.npz: `times` is non-finite (NaN or inf) at index 1, 77: nan."
+
+
 # --------------------------------------------------------------------------- output
 
 
@@ -346,17 +501,32 @@ def _listing(folder):
     return sorted(os.listdir(folder))
 
 
-def test_npz_stream_writer_roundtrip(tmp_path):
+def test_npz_block_writer_roundtrip(tmp_path):
+    """Blocks land where they belong in any order: whole rows, slices of one row, (rows, steps) blocks."""
     q = np.random.default_rng(0).normal(size=(10, 5, 4))
+    t = np.random.default_rng(1).normal(size=(10, 5))
     out = tmp_path / "out.npz"
-    with qio.atomic_output(out) as f, qio.NpzStreamWriter(f) as w:
-        w.write_array("t", np.float64, (5,), [np.linspace(0, 1, 5)])
-        w.write_array("q", np.float32, (10, 5, 4), [q[:3], q[3:4], q[4:]])
-        w.write_array("empty", np.float64, (0, 5, 3), [])
+    layout = {"t": (np.float64, (10, 5)), "q": (np.float32, (10, 5, 4)), "s": (np.float64, (5,)),
+              "empty": (np.float64, (0, 5, 3))}
+    with qio.atomic_output(out) as f, qio.NpzBlockWriter(out, layout) as w:
+        assert len(_listing(tmp_path)) == 5  # the output's and one temporary .npy per member, hidden
+        assert all(name.startswith(".out.npz.") for name in _listing(tmp_path))
+        w.write("q", (3, 0), q[3:])
+        w.write("q", (1, 2), q[1:2, 2:])
+        w.write("q", (0, 0), q[:1])
+        w.write("q", (1, 0), q[1:3, :2])
+        w.write("q", (2, 2), q[2:3, 2:])
+        w.write("t", (0, 0), t[:, :3])
+        w.write("t", (0, 3), t[:, 3:])
+        w.write("s", (2,), np.arange(2.0, 5.0))
+        w.write("s", (0,), np.arange(2.0))
+        w.finish(f)
     assert _listing(tmp_path) == ["out.npz"]
     with np.load(out, allow_pickle=False) as z:
-        np.testing.assert_array_equal(z["t"], np.linspace(0, 1, 5))
+        assert z.files == ["t", "q", "s", "empty"]
+        np.testing.assert_array_equal(z["t"], t)
         np.testing.assert_array_equal(z["q"], q.astype(np.float32))
+        np.testing.assert_array_equal(z["s"], np.arange(5.0))
         assert z["empty"].shape == (0, 5, 3)
     members = qio._open_npz(str(out))  # uncompressed: memory-mappable again, CRCs correct
     reader = members["q"].rows()
@@ -364,10 +534,39 @@ def test_npz_stream_writer_roundtrip(tmp_path):
     reader.finish()
 
 
-def test_npz_stream_writer_wrong_row_count_raises(tmp_path):
-    with pytest.raises(RuntimeError):
-        with qio.atomic_output(tmp_path / "o.npz") as f, qio.NpzStreamWriter(f) as w:
-            w.write_array("q", np.float64, (4, 4), [np.ones((3, 4))])
+def test_npz_block_writer_refuses_incomplete_or_misplaced_blocks(tmp_path):
+    layout = {"q": (np.float64, (4, 4))}
+    with pytest.raises(RuntimeError, match="12 elements of 'q' written"):
+        with qio.atomic_output(tmp_path / "o.npz") as f, qio.NpzBlockWriter(tmp_path / "o.npz", layout) as w:
+            w.write("q", (0,), np.ones((3, 4)))
+            w.finish(f)
+    assert _listing(tmp_path) == []
+    with pytest.raises(RuntimeError, match="does not fit"):
+        with qio.atomic_output(tmp_path / "o.npz") as f, qio.NpzBlockWriter(tmp_path / "o.npz", layout) as w:
+            w.write("q", (2,), np.ones((3, 4)))
+    assert _listing(tmp_path) == []
+
+
+@pytest.mark.parametrize("when", ["writing", "copying into the archive"])
+def test_npz_block_writer_removes_its_files_on_interrupt(tmp_path, monkeypatch, when):
+    copies = []
+
+    def interrupted_copy(*args):  # the first member is copied, the second interrupted
+        if copies:
+            raise KeyboardInterrupt()
+        copies.append(args)
+        real_copy(*args)
+
+    real_copy = qio.shutil.copyfileobj
+    monkeypatch.setattr(qio.shutil, "copyfileobj", interrupted_copy)
+    with pytest.raises(KeyboardInterrupt):
+        with qio.atomic_output(tmp_path / "o.npz") as f, \
+                qio.NpzBlockWriter(tmp_path / "o.npz", {"q": (np.float64, (4, 4)), "p": (np.float64, (4, 3))}) as w:
+            w.write("q", (0,), np.ones((4, 4)))
+            if when == "writing":
+                raise KeyboardInterrupt()
+            w.write("p", (0,), np.ones((4, 3)))
+            w.finish(f)
     assert _listing(tmp_path) == []
 
 
@@ -413,6 +612,68 @@ def test_output_path_checks(tmp_path, monkeypatch):
         qio.check_output_path(tmp_path / "o.npz")
 
 
+def _written(path):
+    """The data rows of a CSV output, as lists of field texts."""
+    return [line.split(",") for line in path.read_text().splitlines()[1:]]
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_csv_writer_reads_back_bit_for_bit_with_fewest_digits(tmp_path, dtype):
+    special = [0.1, 1 / 3, -0.0, 5e-324, 2.2250738585072014e-308, 1e-30, 1.7976931348623157e308, 123456789.0,
+               np.nan, np.inf, -np.inf, 1.0]
+    rng = np.random.default_rng(7)
+    wide = rng.normal(size=28) * 10.0 ** rng.integers(-30, 30, 28)
+    with np.errstate(over="ignore"):
+        q = np.concatenate([special, wide]).astype(dtype).reshape(2, 5, 4)
+    cols = qio.csv_output_columns(positions=False, matrices=False, scalar_first=False)
+    t = np.linspace(0, 1, 5, dtype=dtype) / dtype(3)
+    with qio.atomic_output(tmp_path / "o.csv") as f:
+        w = qio.CsvPoseWriter(f, cols, dtype)
+        w.write(0, t, q[:1])
+        w.write(1, t, q[1:])
+        w.close()
+    rows = _written(tmp_path / "o.csv")
+    assert [r[:2] for r in rows] == [[str(i), str(j)] for i in range(2) for j in range(5)]
+    # what the reader does: parse as float64, round to the compute dtype
+    back = np.array([[float(c) for c in r[3:]] for r in rows]).astype(dtype)
+    assert back.tobytes() == q.reshape(10, 4).tobytes()  # bit for bit: -0.0, nan, subnormals included
+    assert [float(r[2]) for r in rows[:5]] == t.astype(np.float64).tolist()  # t is written as float64
+    # the fewest digits for the dtype (the old fixed 17 / 9 significant digits wrote 0.10000000000000001)
+    short = {np.float64: ["0.1", "0.3333333333333333"], np.float32: ["0.1", "0.33333334"]}[dtype]
+    assert rows[0][3:5] == short
+
+
+def test_csv_writer_float64_times_keep_their_digits_in_a_float32_run(tmp_path):
+    """Absolute float64 timestamps next to float32 poses: t is written as float64."""
+    t = 1305031040.1 + np.arange(4) / 30
+    q = np.tile(np.array([0, 0, 0.6, 0.8], np.float32), (1, 4, 1))
+    cols = qio.csv_output_columns(positions=False, matrices=False, scalar_first=False)
+    with qio.atomic_output(tmp_path / "o.csv") as f:
+        w = qio.CsvPoseWriter(f, cols, np.float32)
+        w.write(0, t, q)
+        w.close()
+    rows = _written(tmp_path / "o.csv")
+    assert [float(r[2]) for r in rows] == t.tolist()
+    assert rows[0][2] == "1305031040.1"
+    assert rows[0][5:7] == ["0.6", "0.8"]
+
+
+def test_csv_bench_script_runs(tmp_path):
+    """bench/csv_io.py on a tiny size: it reads back every row and leaves no scratch files."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parent.parent / "bench" / "csv_io.py"
+    done = subprocess.run([sys.executable, str(script), "--pairs", "300", "--rows", "4800", "--positions",
+                           "--repeats", "1", "--dir", str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.splitlines()
+    assert [line.split(":")[0] for line in lines[1:]] == ["read q+p", "write float64 q+p", "write float32 q+p"]
+    assert "300 rows" in lines[1] and "4,800 rows" in lines[2]
+    assert os.listdir(tmp_path) == []
+
+
 def test_csv_writer(tmp_path):
     q = np.arange(2 * 3 * 4, dtype=np.float64).reshape(2, 3, 4) / 7
     p = np.ones((2, 3, 3))
@@ -427,6 +688,20 @@ def test_csv_writer(tmp_path):
     assert len(lines) == 7
     first = lines[1].split(",")
     assert first[:3] == ["5", "0", "0"]
-    assert float(first[4]) == q[0, 0, 1]  # 17 significant digits: exact round trip
+    assert float(first[4]) == q[0, 0, 1]  # round-trip digits
     back = np.loadtxt(tmp_path / "o.csv", delimiter=",", skiprows=1)
     np.testing.assert_array_equal(back[:, 3:7], q.reshape(6, 4))
+
+
+def test_csv_writer_steps_from_first_step_and_times_in_float64(tmp_path):
+    """A slice of a long trajectory numbers its steps from ``first_step``; float32 poses keep float64 times."""
+    t = 1305031040.1 + np.array([0.0, 0.03, 0.06])
+    q = np.ones((1, 3, 4), np.float32) / 2
+    cols = qio.csv_output_columns(positions=False, matrices=False, scalar_first=False, index="trajectory")
+    with qio.atomic_output(tmp_path / "o.csv") as f:
+        w = qio.CsvPoseWriter(f, cols, np.float32)
+        w.write(4, t, q, first_step=7)
+        w.close()
+    back = np.loadtxt(tmp_path / "o.csv", delimiter=",", skiprows=1)
+    np.testing.assert_array_equal(back[:, :2], [[4, 7], [4, 8], [4, 9]])
+    np.testing.assert_array_equal(back[:, 2], t)
