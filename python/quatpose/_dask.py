@@ -105,6 +105,8 @@ class _Relocation:
     spaces: dict[str, tuple[tuple[int, ...], ...]] = field(default_factory=dict)
     spans: dict[str, tuple[int, ...]] = field(default_factory=dict)
     components: int = 0
+    #: words that number an axis of the result in messages ("trajectory 17": axis 0)
+    words: dict[str, int] = field(default_factory=dict)
 
     def _dims(self, name: str, count: int | None) -> tuple[int, ...] | None:
         """The axes a message about ``name`` with ``count`` coordinates (None: a flat index) indexes."""
@@ -148,7 +150,12 @@ class _Relocation:
             shifted = ", ".join(map(str, self._shift(name, dims, coords, origin)))
             return f"{match.group(1)}[{shifted}]" if match.group(1) else f"index {shifted}"
 
+        def word(match: re.Match) -> str:
+            axis = self.words.get(match.group(1))
+            return match.group(0) if axis is None else f"{match.group(1)} {int(match.group(2)) + origin[axis]}"
+
         relocated = _SUBSCRIPT.sub(multi, _MULTI_INDEX.sub(multi, _FLAT_INDEX.sub(flat, message)))
+        relocated = _WORD_INDEX.sub(word, relocated)
         return exc if relocated == message else type(exc)(relocated)
 
 
@@ -158,6 +165,7 @@ _FLAT_INDEX = re.compile(r"index (\d+)(?![\d,])(?: \(batch index \((\d+(?:, \d+)
 #: "index 1, 3" and "times[1, 3]": coordinates as interpolation's messages give them
 _MULTI_INDEX = re.compile(r"()index (\d+(?:, \d+)+)")
 _SUBSCRIPT = re.compile(r"(\w+)\[(\d+(?:, \d+)*)\]")
+_WORD_INDEX = re.compile(r"\b([a-z]+) (\d+)\b")
 
 
 def _call_block(place: tuple, *blocks: Any, call: Callable, names: tuple[str, ...], literals: dict,
@@ -524,7 +532,8 @@ def trajectory_class(base: type) -> type:
             # messages index the keyframes (B, K) or the sample times (B, M); their M axis is one chunk
             keyframes = (0, 2)
             relocation = _Relocation(graph.batch + (self._keys["q"].shape[1],),
-                                     {"q": (keyframes,), "times": ((2,), keyframes)}, components=1)
+                                     {"q": (keyframes,), "times": ((2,), keyframes)}, components=1,
+                                     words={"trajectory": 0})
             return _sampled(self, what, times, graph, relocation, _evaluate_keys, "p" in self._keys)
 
     return LazyTrajectory
