@@ -61,9 +61,12 @@ def make_inputs(folder: str, n: int) -> tuple[str, str]:
             target = out.array(key, (n,) + tail, (rows,) + tail, np.float32)
             for start in range(0, n, BLOCK):
                 target[start:start + BLOCK] = block(key, start)
-    with qio.atomic_output(npz, force=True) as f, qio.NpzStreamWriter(f) as writer:
-        for key, tail in shapes.items():
-            writer.write_array(key, np.float32, (n,) + tail, (block(key, s) for s in range(0, n, BLOCK)))
+    members = {key: (np.float32, (n,) + tail) for key, tail in shapes.items()}
+    with qio.atomic_output(npz, force=True) as f, qio.NpzBlockWriter(npz, members) as writer:
+        for key in shapes:
+            for start in range(0, n, BLOCK):
+                writer.write(key, (start,), block(key, start))
+        writer.finish(f)
     return store, npz
 
 
