@@ -243,6 +243,37 @@ def _cross(a: wp.vec3d, b: wp.vec3d):
 
 
 @wp.func
+def _conj4(q: wp.vec4d):
+    return wp.vec4d(-q[0], -q[1], -q[2], q[3])
+
+
+@wp.func
+def _turn(p: wp.vec4d, x: wp.vec3d):
+    """R(p) x for the unit p = (r, w): x + w t + r × t with t = 2 (r × x)."""
+    r = wp.vec3d(p[0], p[1], p[2])
+    t = _cross(r, x) * wp.float64(2.0)
+    return x + t * p[3] + _cross(r, t)
+
+
+@wp.func
+def _length3(v: wp.vec3d):
+    """|v| max-scaled (no underflow for tiny v, no overflow for huge v); 0 for v = 0."""
+    m = wp.max(wp.max(wp.abs(v[0]), wp.abs(v[1])), wp.abs(v[2]))
+    m1 = wp.where(m == wp.float64(0.0), wp.float64(1.0), m)
+    u = wp.vec3d(v[0] / m1, v[1] / m1, v[2] / m1)
+    return m * wp.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+
+
+@wp.func
+def _sinc(x: wp.float64):
+    """sin(x)/x; the series 1 - x²/6 + x⁴/120 below |x| = 1e-3 (as the reference)."""
+    x2 = x * x
+    series = wp.float64(1.0) - x2 / wp.float64(6.0) + x2 * x2 / wp.float64(120.0)
+    small = wp.abs(x) < wp.float64(1e-3)
+    return wp.where(small, series, wp.sin(x) / wp.where(small, wp.float64(1.0), x))
+
+
+@wp.func
 def _rotation_rows(q: wp.vec4d):
     """The rows of the rotation matrix of the unit q (columns are the images of the basis vectors)."""
     x = q[0]
@@ -586,11 +617,7 @@ def rotate_kernel(q: FlatArray, v: FlatArray, n: int, blk: int, check: int, out:
     first = int(BIG)
     while i < end:
         p, bad = _unit_in(q, i)
-        r = wp.vec3d(p[0], p[1], p[2])
-        x = _get3(v, i)
-        # v' = v + w t + r x t with t = 2 (r x v)
-        t = _cross(r, x) * wp.float64(2.0)
-        _put3(out, i, _nan3(bad, x + t * p[3] + _cross(r, t)))
+        _put3(out, i, _nan3(bad, _turn(p, _get3(v, i))))
         first = wp.min(first, wp.where(bad, i, BIG))
         i += 1
     if check != 0:
@@ -843,6 +870,203 @@ def to_euler_kernel(q: FlatArray, n: int, blk: int, ai: int, aj: int, ak: int, e
 
 
 # ----------------------------------------------------------------------------------
+# kernels: rotation vectors, angles, canonical signs
+
+
+@wp.kernel
+def canonical_kernel(q: FlatArray, n: int, blk: int, out: FlatArray):
+    i = wp.max(wp.tid() * blk, 0)
+    end = wp.min(i + blk, n)
+    while i < end:
+        v = _get4(q, i)
+        zero = wp.float64(0.0)
+        # w < 0, or w == 0 and the first nonzero of (x, y, z) negative (SciPy's canonical form)
+        neg = wp.where(v[3] < zero, True, wp.where(v[3] == zero, wp.where(v[0] < zero, True, wp.where(
+            v[0] == zero, wp.where(v[1] < zero, True, wp.where(v[1] == zero, v[2] < zero, False)), False)), False))
+        _put4(out, i, wp.where(neg, -v, v))
+        i += 1
+
+
+@wp.kernel
+def to_rotvec_kernel(q: FlatArray, n: int, blk: int, check: int, out: FlatArray, flag: FlagArray):
+    i = wp.max(wp.tid() * blk, 0)
+    end = wp.min(i + blk, n)
+    first = int(BIG)
+    while i < end:
+        p, bad = _unit_in(q, i)
+        zero = wp.float64(0.0)
+        p = wp.where(p[3] < zero, -p, p)
+        r = wp.vec3d(p[0], p[1], p[2])
+        s = _length3(r)
+        # θ/|r| with θ = 2 atan2(|r|, w); at |r| = 0 its limit 2/w (the identity: the zero vector)
+        factor = wp.where(s == zero, wp.float64(2.0) / p[3], wp.float64(2.0) * wp.atan2(s, p[3]) / s)
+        _put3(out, i, _nan3(bad, r * factor))
+        first = wp.min(first, wp.where(bad, i, BIG))
+        i += 1
+    if check != 0:
+        if first < BIG:
+            wp.atomic_min(flag, 0, first)
+
+
+@wp.kernel
+def from_rotvec_kernel(rotvec: FlatArray, n: int, blk: int, check: int, out: FlatArray, flag: FlagArray):
+    i = wp.max(wp.tid() * blk, 0)
+    end = wp.min(i + blk, n)
+    first = int(BIG)
+    while i < end:
+        v = _get3(rotvec, i)
+        bad = not ((v[0] - v[0]) + (v[1] - v[1]) + (v[2] - v[2]) == wp.float64(0.0))
+        half = wp.float64(0.5) * _length3(v)
+        s = wp.float64(0.5) * _sinc(half)
+        _put4(out, i, _nan4(bad, wp.vec4d(s * v[0], s * v[1], s * v[2], wp.cos(half))))
+        first = wp.min(first, wp.where(bad, i, BIG))
+        i += 1
+    if check != 0:
+        if first < BIG:
+            wp.atomic_min(flag, 0, first)
+
+
+@wp.kernel
+def angle_between_kernel(a: FlatArray, b: FlatArray, n: int, blk: int, check: int, out: FlatArray, flag: FlagArray):
+    i = wp.max(wp.tid() * blk, 0)
+    end = wp.min(i + blk, n)
+    first = int(BIG)
+    while i < end:
+        p, bad0 = _unit_in(a, i)
+        r, bad1 = _unit_in(b, i)
+        bad = wp.where(bad0, True, bad1)
+        r = wp.where(_opposite(a, b, i, p, r), -r, r)
+        # twice the angle between the 4-vectors, 2 atan2(|p - r|, |p + r|)
+        ang = wp.float64(4.0) * wp.atan2(wp.length(p - r), wp.length(p + r))
+        out[i] = out.dtype(wp.where(bad, wp.float64(wp.nan), ang))
+        first = wp.min(first, wp.where(bad, i, BIG))
+        i += 1
+    if check != 0:
+        if first < BIG:
+            wp.atomic_min(flag, 0, first)
+
+
+# ----------------------------------------------------------------------------------
+# kernels: poses (q, p), T = [R(q) p; 0 1]
+
+
+@wp.kernel
+def pose_multiply_kernel(qa: FlatArray, pa: FlatArray, qb: FlatArray, pb: FlatArray, n: int, blk: int, check: int,
+                         out_q: FlatArray, out_p: FlatArray, flag: FlagArray):
+    i = wp.max(wp.tid() * blk, 0)
+    end = wp.min(i + blk, n)
+    first = int(BIG)
+    while i < end:
+        a, bad0 = _unit_in(qa, i)
+        b, bad1 = _unit_in(qb, i)
+        bad = wp.where(bad0, True, bad1)
+        _put4(out_q, i, _nan4(bad, _hamilton(a, b)))
+        _put3(out_p, i, _nan3(bad, _turn(a, _get3(pb, i)) + _get3(pa, i)))
+        first = wp.min(first, wp.where(bad, i, BIG))
+        i += 1
+    if check != 0:
+        if first < BIG:
+            wp.atomic_min(flag, 0, first)
+
+
+@wp.kernel
+def pose_inverse_kernel(q: FlatArray, p: FlatArray, n: int, blk: int, check: int, out_q: FlatArray,
+                        out_p: FlatArray, flag: FlagArray):
+    i = wp.max(wp.tid() * blk, 0)
+    end = wp.min(i + blk, n)
+    first = int(BIG)
+    while i < end:
+        a, bad = _unit_in(q, i)
+        c = _conj4(a)
+        _put4(out_q, i, _nan4(bad, c))
+        _put3(out_p, i, _nan3(bad, -_turn(c, _get3(p, i))))
+        first = wp.min(first, wp.where(bad, i, BIG))
+        i += 1
+    if check != 0:
+        if first < BIG:
+            wp.atomic_min(flag, 0, first)
+
+
+@wp.kernel
+def relative_pose_kernel(qa: FlatArray, pa: FlatArray, qb: FlatArray, pb: FlatArray, n: int, blk: int, check: int,
+                         out_q: FlatArray, out_p: FlatArray, flag: FlagArray):
+    i = wp.max(wp.tid() * blk, 0)
+    end = wp.min(i + blk, n)
+    first = int(BIG)
+    while i < end:
+        a, bad0 = _unit_in(qa, i)
+        b, bad1 = _unit_in(qb, i)
+        bad = wp.where(bad0, True, bad1)
+        c = _conj4(a)
+        _put4(out_q, i, _nan4(bad, _hamilton(c, b)))
+        _put3(out_p, i, _nan3(bad, _turn(c, _get3(pb, i) - _get3(pa, i))))
+        first = wp.min(first, wp.where(bad, i, BIG))
+        i += 1
+    if check != 0:
+        if first < BIG:
+            wp.atomic_min(flag, 0, first)
+
+
+@wp.kernel
+def transform_points_kernel(q: FlatArray, p: FlatArray, x: FlatArray, n: int, blk: int, check: int, out: FlatArray,
+                            flag: FlagArray):
+    i = wp.max(wp.tid() * blk, 0)
+    end = wp.min(i + blk, n)
+    first = int(BIG)
+    while i < end:
+        a, bad = _unit_in(q, i)
+        _put3(out, i, _nan3(bad, _turn(a, _get3(x, i)) + _get3(p, i)))
+        first = wp.min(first, wp.where(bad, i, BIG))
+        i += 1
+    if check != 0:
+        if first < BIG:
+            wp.atomic_min(flag, 0, first)
+
+
+@wp.kernel
+def to_dual_quaternion_kernel(q: FlatArray, p: FlatArray, n: int, blk: int, check: int, out: FlatArray,
+                              flag: FlagArray):
+    i = wp.max(wp.tid() * blk, 0)
+    end = wp.min(i + blk, n)
+    first = int(BIG)
+    while i < end:
+        a, bad = _unit_in(q, i)
+        t = _get3(p, i)
+        half = wp.float64(0.5)
+        # r = q̂, d = ½ (p, 0) ⊗ q̂
+        d = _hamilton(wp.vec4d(half * t[0], half * t[1], half * t[2], wp.float64(0.0)), a)
+        _put4(out, 2 * i, _nan4(bad, a))
+        _put4(out, 2 * i + 1, _nan4(bad, d))
+        first = wp.min(first, wp.where(bad, i, BIG))
+        i += 1
+    if check != 0:
+        if first < BIG:
+            wp.atomic_min(flag, 0, first)
+
+
+@wp.kernel
+def from_dual_quaternion_kernel(dq: FlatArray, n: int, blk: int, check: int, out_q: FlatArray, out_p: FlatArray,
+                                flag: FlagArray):
+    i = wp.max(wp.tid() * blk, 0)
+    end = wp.min(i + blk, n)
+    first = int(BIG)
+    while i < end:
+        m, u, uu = _scaled4(_get4(dq, 2 * i))
+        bad = _bad_norm2(uu)
+        nu = wp.sqrt(uu)
+        # p = 2 vec(d ⊗ conj(r)) / |r|² = 2 vec(d ⊗ conj(u)) / (m u·u) with u = r / max|r_i|
+        e = _hamilton(_get4(dq, 2 * i + 1), _conj4(u))
+        k = wp.float64(2.0) / (m * uu)
+        _put4(out_q, i, _nan4(bad, wp.vec4d(u[0] / nu, u[1] / nu, u[2] / nu, u[3] / nu)))
+        _put3(out_p, i, _nan3(bad, wp.vec3d(e[0] * k, e[1] * k, e[2] * k)))
+        first = wp.min(first, wp.where(bad, i, BIG))
+        i += 1
+    if check != 0:
+        if first < BIG:
+            wp.atomic_min(flag, 0, first)
+
+
+# ----------------------------------------------------------------------------------
 # kernels: interpolation
 
 
@@ -955,6 +1179,79 @@ def slerp_grid_kernel(q0: FlatArray, q1: FlatArray, t: FlatArray, n: int, m: int
             wp.atomic_min(flag, 0, pair)
 
 
+@wp.func
+def _screw_setup(qa: FlatArray, pa: FlatArray, qb: FlatArray, pb: FlatArray, i: int):
+    """The screw parameters of T_a⁻¹ T_b (``quatpose.reference._screw_setup``): the units a, b (b on a's
+    hemisphere), the axis u (0 at the identity), the half angle h in [0, pi/2], pd = R(a)ᵀ (pb - pa), bad."""
+    a, bad0 = _unit_in(qa, i)
+    b, bad1 = _unit_in(qb, i)
+    b = wp.where(_opposite(qa, qb, i, a, b), -b, b)
+    d = _hamilton(_conj4(a), b)
+    v = wp.vec3d(d[0], d[1], d[2])
+    s = _length3(v)
+    u = v / wp.where(s == wp.float64(0.0), wp.float64(1.0), s)
+    pd = _turn(_conj4(a), _get3(pb, i) - _get3(pa, i))
+    return a, b, u, wp.atan2(s, d[3]), pd, wp.where(bad0, True, bad1)
+
+
+@wp.func
+def _screw_at(a: wp.vec4d, pa: wp.vec3d, b: wp.vec4d, pb: wp.vec3d, u: wp.vec3d, h: wp.float64, pd: wp.vec3d,
+              t: wp.float64):
+    """ScLERP at t (``quatpose.reference._screw_at``): p_t = t d u + k (cos β p⊥ + sin β u × p⊥),
+    q_t = (sin(th) u, cos(th)), k = t sinc(th) / sinc(h), β = (t - 1) h; then T_a T_t; t = 1: (b, pb)."""
+    k = t * _sinc(t * h) / _sinc(h)
+    beta = (t - wp.float64(1.0)) * h
+    along = wp.dot(u, pd)
+    perp = pd - u * along
+    pt = u * (t * along) + (perp * wp.cos(beta) + _cross(u, perp) * wp.sin(beta)) * k
+    sh = wp.sin(t * h)
+    q = _hamilton(a, wp.vec4d(sh * u[0], sh * u[1], sh * u[2], wp.cos(t * h)))
+    p = _turn(a, pt) + pa
+    end = t == wp.float64(1.0)
+    return wp.where(end, b, q), wp.where(end, pb, p)
+
+
+@wp.kernel
+def sclerp_kernel(qa: FlatArray, pa: FlatArray, qb: FlatArray, pb: FlatArray, t: FlatArray, n: int, blk: int,
+                  check: int, out_q: FlatArray, out_p: FlatArray, flag: FlagArray):
+    i = wp.max(wp.tid() * blk, 0)
+    end = wp.min(i + blk, n)
+    first = int(BIG)
+    while i < end:
+        a, b, u, h, pd, bad = _screw_setup(qa, pa, qb, pb, i)
+        q, p = _screw_at(a, _get3(pa, i), b, _get3(pb, i), u, h, pd, wp.float64(t[i]))
+        _put4(out_q, i, _nan4(bad, q))
+        _put3(out_p, i, _nan3(bad, p))
+        first = wp.min(first, wp.where(bad, i, BIG))
+        i += 1
+    if check != 0:
+        if first < BIG:
+            wp.atomic_min(flag, 0, first)
+
+
+@wp.kernel
+def sclerp_grid_kernel(qa: FlatArray, pa: FlatArray, qb: FlatArray, pb: FlatArray, t: FlatArray, n: int, m: int,
+                       mblocks: int, blk: int, check: int, out_q: FlatArray, out_p: FlatArray, flag: FlagArray):
+    """out[pair, j] = sclerp(pair's poses, t[j]); thread tid: pair tid / mblocks, one block of times (the
+    pair's screw parameters once per thread)."""
+    tid = wp.max(wp.tid(), 0)
+    pair = tid / mblocks
+    j = wp.max((tid - pair * mblocks) * blk, 0)
+    end = wp.min(j + blk, m)
+    a, b, u, h, pd, bad = _screw_setup(qa, pa, qb, pb, pair)
+    p0 = _get3(pa, pair)
+    p1 = _get3(pb, pair)
+    base = wp.max(pair * m, 0)
+    while j < end:
+        q, p = _screw_at(a, p0, b, p1, u, h, pd, wp.float64(t[j]))
+        _put4(out_q, base + j, _nan4(bad, q))
+        _put3(out_p, base + j, _nan3(bad, p))
+        j += 1
+    if check != 0:
+        if bad:
+            wp.atomic_min(flag, 0, pair)
+
+
 # ----------------------------------------------------------------------------------
 # float32 and float64 instances, registered at import (one module load serves both)
 
@@ -977,6 +1274,18 @@ KERNELS = {
     "nlerp": nlerp_kernel,
     "slerp": slerp_kernel,
     "slerp_grid": slerp_grid_kernel,
+    "canonical": canonical_kernel,
+    "to_rotvec": to_rotvec_kernel,
+    "from_rotvec": from_rotvec_kernel,
+    "angle_between": angle_between_kernel,
+    "pose_multiply": pose_multiply_kernel,
+    "pose_inverse": pose_inverse_kernel,
+    "relative_pose": relative_pose_kernel,
+    "transform_points": transform_points_kernel,
+    "to_dual_quaternion": to_dual_quaternion_kernel,
+    "from_dual_quaternion": from_dual_quaternion_kernel,
+    "sclerp": sclerp_kernel,
+    "sclerp_grid": sclerp_grid_kernel,
 }
 """Op name (as in ``quatpose._backends._table.OPS``) -> generic kernel."""
 

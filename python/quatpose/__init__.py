@@ -31,6 +31,23 @@ from ._api import (
     to_matrix,
     to_matrix4,
 )
+from ._poses import (
+    angle_between,
+    canonical,
+    from_dual_quaternion,
+    from_rotvec,
+    mean,
+    pose_from_matrix,
+    pose_inverse,
+    pose_multiply,
+    pose_to_matrix,
+    relative_pose,
+    sclerp,
+    to_dual_quaternion,
+    to_rotvec,
+    transform_points,
+    unflip,
+)
 from ._validation import ORTHONORMAL_TOL
 from .interpolation import (
     Poses,
@@ -78,4 +95,19 @@ __all__ = [
     "to_euler",
     "to_matrix",
     "to_matrix4",
+    "angle_between",
+    "canonical",
+    "from_dual_quaternion",
+    "from_rotvec",
+    "mean",
+    "pose_from_matrix",
+    "pose_inverse",
+    "pose_multiply",
+    "pose_to_matrix",
+    "relative_pose",
+    "sclerp",
+    "to_dual_quaternion",
+    "to_rotvec",
+    "transform_points",
+    "unflip",
 ]

@@ -17,6 +17,7 @@ from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
+from . import _convert
 from . import _validation as v
 from . import _backends
 from . import _native
@@ -179,6 +180,8 @@ def _explainer(op: ops.Op, p: _Prepared, options: dict[str, Any]) -> Callable[[i
         return lambda index: v.explain_quaternions(index, p.batch, [(n, p.host(n)) for n in named])
     if op.explain == "finite":
         return lambda index: v.explain_finite(index, p.batch, [(n, p.host(n)) for n in batched])
+    if op.explain == "dual":
+        return lambda index: v.explain_dual_quaternion(index, p.batch, batched[0], p.host(batched[0]))
     if op.explain == "matrix":
         return lambda index: v.explain_matrix(index, p.batch, batched[0], p.host(batched[0]), options["tol"])
     return v._inconsistent  # ops without element checks never raise BadInput
@@ -339,9 +342,12 @@ def rotate(q: Any, vectors: Any, *, backend: str = "auto", check: bool = True) -
 
 
 @_with_conventions
-def to_matrix(q: Any, *, backend: str = "auto", check: bool = True) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) of the (normalized) quaternions; columns are the rotated axes."""
-    return _call("to_matrix", backend, check, q=q)
+def to_matrix(q: Any, *, scalar_first: bool = False, backend: str = "auto", check: bool = True) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of the (normalized) quaternions; columns are the rotated axes.
+
+    ``scalar_first=True`` reads ``q`` as (w, x, y, z) (SciPy's ``from_quat(..., scalar_first=True)``).
+    """
+    return _call("to_matrix", backend, check, q=_convert.quaternion_in("q", q, scalar_first))
 
 
 @_with_conventions
@@ -357,7 +363,8 @@ def to_matrix4(q: Any, translation: Any = None, *, backend: str = "auto", check:
 
 
 @_with_conventions
-def from_matrix(matrix: Any, *, orthonormalize: bool = False, backend: str = "auto", check: bool = True) -> np.ndarray:
+def from_matrix(matrix: Any, *, orthonormalize: bool = False, scalar_first: bool = False, backend: str = "auto",
+                check: bool = True) -> np.ndarray:
     """Unit quaternions (..., 4) with ``w >= 0`` from rotation matrices (..., 3, 3) or (..., 4, 4).
 
     Robust at and near 180°: Shepperd's method picks the best-conditioned of the
@@ -366,8 +373,13 @@ def from_matrix(matrix: Any, *, orthonormalize: bool = False, backend: str = "au
     ``det <= 0``) raises ValueError naming the index, unless
     ``orthonormalize=True``, which first projects every matrix onto the nearest
     rotation (SVD polar factor).  Of a 4×4 matrix the upper-left 3×3 block is
-    used and the bottom row must be (0, 0, 0, 1).
+    used and the bottom row must be (0, 0, 0, 1).  ``scalar_first=True``
+    returns (w, x, y, z) (SciPy's ``as_quat(scalar_first=True)``).
     """
+    if scalar_first:
+        _convert.require_host("scalar_first=True", {"matrix": matrix})
+        out = from_matrix(matrix, orthonormalize=orthonormalize, backend=backend, check=check)
+        return _convert.quaternion_out(out, True)
     native = _native.detect({"matrix": matrix})
     if native is not None:  # device arrays: 3×3 there; host memory takes the NumPy path for what runs on the host
         array = native.adopt("matrix", matrix)
@@ -444,44 +456,66 @@ def from_frame(x_axis: Any, y_axis: Any, z_axis: Any = None, *, orthonormalize: 
 
 
 @_with_conventions
-def from_axis_angle(axis: Any, angle: Any, *, backend: str = "auto", check: bool = True) -> np.ndarray:
+def from_axis_angle(axis: Any, angle: Any, *, degrees: bool = False, scalar_first: bool = False,
+                    backend: str = "auto", check: bool = True) -> np.ndarray:
     """Quaternions (..., 4) rotating by ``angle`` (radians, right-hand rule) about ``axis`` (..., 3).
 
     The axis is normalized; a zero or non-finite axis or a non-finite angle raises ValueError.
+    ``degrees=True``: the angle is in degrees; ``scalar_first=True``: returns (w, x, y, z).
     """
-    return _call("from_axis_angle", backend, check, axis=axis, angle=angle)
+    if scalar_first:
+        _convert.require_host("scalar_first=True", {"axis": axis, "angle": angle})
+    angle = _convert.radians_in("angle", angle, degrees)
+    return _convert.quaternion_out(_call("from_axis_angle", backend, check, axis=axis, angle=angle), scalar_first)
 
 
 @_with_conventions
-def to_axis_angle(q: Any, *, backend: str = "auto", check: bool = True) -> tuple[np.ndarray, np.ndarray]:
+def to_axis_angle(q: Any, *, degrees: bool = False, scalar_first: bool = False, backend: str = "auto",
+                  check: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """``(axis (..., 3), angle (...))`` with the angle in [0, π] and a unit axis.
 
-    The identity (angle 0) has the fixed axis (1, 0, 0).
+    The identity (angle 0) has the fixed axis (1, 0, 0).  ``degrees=True``: the
+    angle in degrees, [0, 180]; ``scalar_first=True`` reads ``q`` as (w, x, y, z).
     """
-    return _call("to_axis_angle", backend, check, q=q)
+    if degrees:
+        _convert.require_host("degrees=True", {"q": q})
+    axis, angle = _call("to_axis_angle", backend, check, q=_convert.quaternion_in("q", q, scalar_first))
+    return axis, _convert.degrees_out(angle, degrees)
 
 
 @_with_conventions
-def from_euler(seq: str, angles: Any, *, backend: str = "auto", check: bool = True) -> np.ndarray:
+def from_euler(seq: str, angles: Any, *, degrees: bool = False, scalar_first: bool = False, backend: str = "auto",
+               check: bool = True) -> np.ndarray:
     """Quaternions from Euler angles (..., 3), SciPy's sequence strings.
 
     Lowercase ``seq`` ("xyz") is extrinsic (rotations about the fixed axes of F,
     applied in that order), uppercase ("XYZ") intrinsic (about the moving
     axes); all 12 sequences of each kind.  Not sign-canonicalized.
+    ``degrees=True``: the angles are in degrees; ``scalar_first=True``: returns (w, x, y, z).
     """
-    return _call("from_euler", backend, check, seq=v.euler_sequence(seq), angles=angles)
+    seq = v.euler_sequence(seq)
+    if scalar_first:
+        _convert.require_host("scalar_first=True", {"angles": angles})
+    angles = _convert.radians_in("angles", angles, degrees)
+    return _convert.quaternion_out(_call("from_euler", backend, check, seq=seq, angles=angles), scalar_first)
 
 
 @_with_conventions
-def to_euler(q: Any, seq: str, *, backend: str = "auto", check: bool = True) -> np.ndarray:
+def to_euler(q: Any, seq: str, *, degrees: bool = False, scalar_first: bool = False, backend: str = "auto",
+             check: bool = True) -> np.ndarray:
     """Euler angles (..., 3) of the (normalized) quaternions, SciPy's sequences and angle ranges.
 
     Uses Bernardes & Viollet's direct method (2022).  Unlike SciPy, gimbal lock
     is declared only when it is exact, so ``from_euler(seq, to_euler(q, seq))``
     reproduces ``q`` to rounding even within 1e-7 of the lock; at exact lock the
-    third angle is 0, as in SciPy.  No warnings.
+    third angle is 0, as in SciPy.  No warnings.  ``degrees=True`` returns
+    degrees; ``scalar_first=True`` reads ``q`` as (w, x, y, z).
     """
-    return _call("to_euler", backend, check, q=q, seq=v.euler_sequence(seq))
+    seq = v.euler_sequence(seq)
+    if degrees:
+        _convert.require_host("degrees=True", {"q": q})
+    angles = _call("to_euler", backend, check, q=_convert.quaternion_in("q", q, scalar_first), seq=seq)
+    return _convert.degrees_out(angles, degrees)
 
 
 # --------------------------------------------------------------------------- interpolation
@@ -493,16 +527,40 @@ def nlerp(q0: Any, q1: Any, t: Any, *, backend: str = "auto", check: bool = True
     return _call("nlerp", backend, check, q0=q0, q1=q1, t=t)
 
 
-def _quaternion_batch(*values: Any) -> tuple[int, ...] | None:
-    """The broadcast batch shape of quaternion arguments from their shapes alone (no conversion);
-    None when they are not valid (..., 4) shapes, which the full validation then reports."""
+def _batch_of(*arguments: tuple[Any, int]) -> tuple[int, ...] | None:
+    """The broadcast batch shape of (value, last dimension) arguments from their shapes alone (no
+    conversion); None when they are not valid (..., k) shapes, which the full validation then reports."""
     try:
-        shapes = [tuple(x.shape) if hasattr(x, "shape") else np.shape(x) for x in values]
-        if any(len(shape) == 0 or shape[-1] != 4 for shape in shapes):
+        shapes = [(tuple(x.shape) if hasattr(x, "shape") else np.shape(x), k) for x, k in arguments]
+        if any(len(shape) == 0 or shape[-1] != k for shape, k in shapes):
             return None
-        return tuple(np.broadcast_shapes(*(shape[:-1] for shape in shapes)))
+        return tuple(np.broadcast_shapes(*(shape[:-1] for shape, _ in shapes)))
     except (TypeError, ValueError):
         return None
+
+
+def _grid_times(native: Any, t: Any, batch: tuple[int, ...] | None) -> Any:
+    """``t`` as an array when the call is a grid (the batch ends in 1 or is empty, ``t`` is 1-D), else None."""
+    t_array = native.adopt("t", t) if native is not None and "t" in native.claimed else v.as_numeric_array("t", t)
+    grid = batch is not None and t_array.ndim == 1 and t_array.shape[0] != 1 and (batch == () or batch[-1] == 1)
+    return t_array if grid else None
+
+
+def _grid(name: str, backend: str, check: bool, native: Any, t: Any, t_array: Any, **values: Any):
+    """A grid op (``slerp_grid``, ``sclerp_grid``): the batch's last axis (of length 1) dropped, N rows × M times."""
+    op = ops.OPS[name]
+    p = _prepare_op(op, values)
+    p.batch = p.batch[:-1]  # (N, k) rows: the pairs
+    _prepare_shared(p, op, {"t": t if p.on_device else t_array}, native)
+    m = p.flat["t"].shape[0]
+    if p.bad_parameters and check:
+        raise p.parameter_error()
+    if m == 0 or p.size == 0:  # no output element: nothing to compute or check, on any backend
+        outs = tuple(np.empty((p.size, m, *shape), p.dtype) for shape in op.outputs)
+    else:
+        outs = _execute(backend, op, p, {}, check)
+    shaped = tuple(p.shaped(out, (m, *shape)) for out, shape in zip(outs, op.outputs))
+    return shaped[0] if len(shaped) == 1 else shaped
 
 
 @_with_conventions
@@ -519,23 +577,10 @@ def slerp(q0: Any, q1: Any, t: Any, *, backend: str = "auto", check: bool = True
     materializing N·M inputs.
     """
     native = _native.detect({"q0": q0, "q1": q1, "t": t})  # None for NumPy / Python input
-    t_array = native.adopt("t", t) if native is not None and "t" in native.claimed else v.as_numeric_array("t", t)
-    batch = _quaternion_batch(q0, q1)
-    grid = batch is not None and t_array.ndim == 1 and t_array.shape[0] != 1 and (batch == () or batch[-1] == 1)
-    if not grid:
+    t_array = _grid_times(native, t, _batch_of((q0, 4), (q1, 4)))
+    if t_array is None:
         return _call("slerp", backend, check, q0=q0, q1=q1, t=t)
-    # Grid: the q batch ends in 1 (or is empty) and t is 1-D; drop that axis and run N pairs × M times.
-    op = ops.OPS["slerp_grid"]
-    p = _prepare_op(op, {"q0": q0, "q1": q1})
-    p.batch = p.batch[:-1]  # (N, 4) rows: the pairs
-    _prepare_shared(p, op, {"t": t if p.on_device else t_array}, native)
-    m = p.flat["t"].shape[0]
-    if p.bad_parameters and check:
-        raise p.parameter_error()
-    if m == 0 or p.size == 0:  # no output element: nothing to compute or check, on any backend
-        return p.shaped(np.empty((p.size, m, 4), p.dtype), (m, 4))
-    (out,) = _execute(backend, op, p, {}, check)
-    return p.shaped(out, (m, 4))
+    return _grid("slerp_grid", backend, check, native, t, t_array, q0=q0, q1=q1)
 
 
 def backends() -> dict[str, str]:

@@ -175,6 +175,18 @@ def explain_quaternions(
     return _inconsistent(index)
 
 
+def explain_dual_quaternion(index: int, batch_shape: tuple[int, ...], name: str, flat: np.ndarray) -> ValueError:
+    """The error for a dual quaternion whose real part (its rotation) is zero or non-finite."""
+    element = np.asarray(flat[index])
+    problem = quaternion_problem(element[:4])
+    if problem:
+        return ValueError(
+            f"`{name}` has a real part that {problem} at {_where(index, batch_shape)}: {element.tolist()}; a pose's "
+            "dual quaternion needs a finite, nonzero real part (pass check=False to get NaN there instead)."
+        )
+    return _inconsistent(index)
+
+
 def explain_finite(index: int, batch_shape: tuple[int, ...], named_flat: Sequence[tuple[str, np.ndarray]]) -> ValueError:
     """The error for non-finite parameters (angles) or zero-norm axes."""
     for name, flat in named_flat:

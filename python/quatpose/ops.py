@@ -21,7 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Literal
 
-Explain = Literal["none", "quaternions", "finite", "matrix"]
+Explain = Literal["none", "quaternions", "finite", "matrix", "dual"]
 
 
 @dataclass(frozen=True)
@@ -51,7 +51,7 @@ class Op:
     """One op of the function table (see the module docstring)."""
 
     name: str
-    group: Literal["algebra", "rotation", "interpolation"]
+    group: Literal["algebra", "rotation", "pose", "interpolation"]
     args: tuple[Arg, ...]
     outputs: tuple[tuple[int, ...], ...]
     """Trailing shapes of the outputs; a grid op's outputs are (N, M, *shape)."""
@@ -61,7 +61,8 @@ class Op:
     bounded: tuple[str, ...] = ()
     """Parameters that must be finite and at most ``PARAMETER_LIMIT[dtype]`` in magnitude."""
     explain: Explain = "quaternions"
-    """How a bad element is worded: the quaternion arguments' problem, the non-finite value, the matrix."""
+    """How a bad element is worded: the quaternion arguments' problem, the non-finite value, the matrix,
+    the real part of a dual quaternion."""
 
     @property
     def arrays(self) -> tuple[Arg, ...]:
@@ -100,7 +101,7 @@ def _size(shape: tuple[int, ...] | None) -> int:
     return size
 
 
-Q, V, M3, S = (4,), (3,), (3, 3), ()
+Q, V, M3, S, DQ = (4,), (3,), (3, 3), (), (8,)
 
 OPS: dict[str, Op] = {op.name: op for op in (
     # algebra: pure arithmetic on the components, no normalization
@@ -111,6 +112,8 @@ OPS: dict[str, Op] = {op.name: op for op in (
     Op("normalize", "algebra", (Arg("q", Q),), (Q,), "q / |q|, sign kept"),
     Op("left_matrix", "algebra", (Arg("q", Q),), ((4, 4),), "L(a) with L(a) @ b == multiply(a, b)", checked=False),
     Op("right_matrix", "algebra", (Arg("q", Q),), ((4, 4),), "R(b) with R(b) @ a == multiply(a, b)",
+       checked=False),
+    Op("canonical", "algebra", (Arg("q", Q),), (Q,), "±q with w > 0 (w = 0: the first nonzero of x, y, z > 0)",
        checked=False),
     # rotation: q is normalized first; zero norm or non-finite is bad
     Op("rotate", "rotation", (Arg("q", Q), Arg("vectors", V)), (V,), "q v q⁻¹"),
@@ -125,6 +128,21 @@ OPS: dict[str, Op] = {op.name: op for op in (
     Op("from_euler", "rotation", (Arg("seq", None), Arg("angles", V)), (Q,),
        "SciPy's sequences, lowercase extrinsic; bad: non-finite angle", bounded=("angles",), explain="finite"),
     Op("to_euler", "rotation", (Arg("q", Q), Arg("seq", None)), (V,), "Bernardes & Viollet (2022)"),
+    Op("to_rotvec", "rotation", (Arg("q", Q),), (V,), "angle · axis with the angle in [0, π] (the log map)"),
+    Op("from_rotvec", "rotation", (Arg("rotvec", V),), (Q,), "rotation by |v| about v (the exp map); bad: non-finite",
+       bounded=("rotvec",), explain="finite"),
+    Op("angle_between", "rotation", (Arg("a", Q), Arg("b", Q)), (S,), "geodesic angle of a⁻¹ b in [0, π]"),
+    # poses (q, p), T = [[R(q), p], [0, 0, 0, 1]]: q is normalized first; zero norm or non-finite q is bad,
+    # positions are data (not checked)
+    Op("pose_multiply", "pose", (Arg("qa", Q), Arg("pa", V), Arg("qb", Q), Arg("pb", V)), (Q, V),
+       "T_a T_b = (q̂a q̂b, R(q̂a) pb + pa)"),
+    Op("pose_inverse", "pose", (Arg("q", Q), Arg("p", V)), (Q, V), "T⁻¹ = (conj q̂, −R(q̂)ᵀ p)"),
+    Op("relative_pose", "pose", (Arg("qa", Q), Arg("pa", V), Arg("qb", Q), Arg("pb", V)), (Q, V),
+       "T_a⁻¹ T_b = (conj(q̂a) q̂b, R(q̂a)ᵀ (pb − pa))"),
+    Op("transform_points", "pose", (Arg("q", Q), Arg("p", V), Arg("x", V)), (V,), "R(q̂) x + p"),
+    Op("to_dual_quaternion", "pose", (Arg("q", Q), Arg("p", V)), (DQ,), "(q̂, ½ (p, 0) q̂): real part, dual part"),
+    Op("from_dual_quaternion", "pose", (Arg("dq", DQ),), (Q, V),
+       "(r̂, 2 vec(d conj(r)) / |r|²); bad: zero or non-finite real part r", explain="dual"),
     # interpolation: inputs normalized first; zero norm or non-finite is bad
     Op("nlerp", "interpolation", (Arg("q0", Q), Arg("q1", Q), Arg("t", S, parameter=True)), (Q,),
        "normalize((1 - t) q0 + t q1) along the shorter arc", bounded=("t",)),
@@ -132,6 +150,12 @@ OPS: dict[str, Op] = {op.name: op for op in (
        "constant angular speed along the shorter arc", bounded=("t",)),
     Op("slerp_grid", "interpolation", (Arg("q0", Q), Arg("q1", Q), Arg("t", S, parameter=True, shared=True)),
        ((4,),), "out[n, m] = slerp(q0[n], q1[n], t[m]) in one launch", bounded=("t",)),
+    Op("sclerp", "interpolation",
+       (Arg("qa", Q), Arg("pa", V), Arg("qb", Q), Arg("pb", V), Arg("t", S, parameter=True)), (Q, V),
+       "screw motion T_a (T_a⁻¹ T_b)^t along the shorter path", bounded=("t",)),
+    Op("sclerp_grid", "interpolation",
+       (Arg("qa", Q), Arg("pa", V), Arg("qb", Q), Arg("pb", V), Arg("t", S, parameter=True, shared=True)), (Q, V),
+       "out[n, m] = sclerp(qa[n], pa[n], qb[n], pb[n], t[m]) in one launch", bounded=("t",)),
 )}
 """Every op of the function table, in the order the docs list them."""
 

@@ -662,6 +662,224 @@ def slerp_grid(device, q0, q1, t, check=False):
 
 
 # --------------------------------------------------------------------------------------
+# rotation vectors, angles, canonical signs
+
+
+@_quiet
+def canonical(device, q):
+    """±q with w > 0; where w == 0, the first nonzero of (x, y, z) made positive (SciPy's
+    ``as_quat(canonical=True)``).  No normalization, no check: zero and NaN rows keep their sign."""
+    q64 = _f64(q)
+    x, y, z, w = (q64[:, i] for i in range(4))
+    negative = (w < 0) | ((w == 0) & ((x < 0) | ((x == 0) & ((y < 0) | ((y == 0) & (z < 0))))))
+    return _out(np.where(negative[:, None], -q64, q64), q.dtype)
+
+
+@_quiet
+def to_rotvec(device, q, check=False):
+    """The log map: θ u with θ = 2 atan2(|r|, w) in [0, π] and u = r / |r|, after q̂ is made w >= 0.
+
+    Written θ/|r| · r, which stays accurate as |r| -> 0 (θ/|r| -> 2/w: the identity gives the
+    zero vector) and at π (w -> 0, |r| -> 1).  Bad: zero or non-finite quaternion.
+    """
+    qhat, bad = _unit(_f64(q))
+    _report(bad, check)
+    qhat = np.where((qhat[:, 3] < 0)[:, None], -qhat, qhat)
+    r, w = qhat[:, :3], qhat[:, 3]
+    mr = np.max(np.abs(r), axis=1)
+    s = mr * np.sqrt(np.sum((r / np.where(mr == 0, 1.0, mr)[:, None]) ** 2, axis=1))
+    factor = np.where(s == 0, 2.0 / w, 2.0 * np.arctan2(s, w) / np.where(s == 0, 1.0, s))
+    return _out(_nan_rows(factor[:, None] * r, bad), q.dtype)
+
+
+@_quiet
+def from_rotvec(device, rotvec, check=False):
+    """The exp map: q = (sin(θ/2)/θ · v, cos(θ/2)) with θ = |v|, as (½ sinc(θ/2) v, cos(θ/2)) (no 0/0
+    at v = 0).  Not canonicalized (θ > π gives w < 0, as SciPy).  Bad: a non-finite component."""
+    v = _f64(rotvec)
+    m, u, bad = _scaled(v)
+    _report(bad, check)
+    half = 0.5 * m * np.sqrt(np.sum(u * u, axis=1))
+    q = np.concatenate([(0.5 * _sinc(half))[:, None] * v, np.cos(half)[:, None]], axis=1)
+    return _out(_nan_rows(q, bad), rotvec.dtype)
+
+
+@_quiet
+def angle_between(device, a, b, check=False):
+    """The geodesic angle between the rotations a and b, that of a⁻¹ b, in [0, π]: twice the angle
+    φ = 2 atan2(|â − b̂'|, |â + b̂'|) between the unit 4-vectors (b̂' = ±b̂ on â's hemisphere), which
+    is accurate for tiny angles where 2 acos(|â·b̂|) is not.  Bad: zero or non-finite a or b."""
+    _, _, phi, bad = _slerp_setup(a, b)
+    _report(bad, check)
+    return _out(np.where(bad, np.nan, 2.0 * phi), a.dtype)
+
+
+# --------------------------------------------------------------------------------------
+# poses: pairs (q, p) meaning T = [[R(q̂), p], [0, 0, 0, 1]]; q̂ the normalized q.
+# Bad: zero or non-finite quaternion; positions are data (not checked: NaN propagates).
+
+
+def _conj(q: np.ndarray) -> np.ndarray:
+    return q * np.array([-1.0, -1.0, -1.0, 1.0])
+
+
+def _turn(m: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """m v for stacks of 3x3 matrices and vectors (any equal leading shape)."""
+    return np.einsum("...ij,...j->...i", m, v)
+
+
+def _turn_back(m: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """mᵀ v (the inverse rotation)."""
+    return np.einsum("...ji,...j->...i", m, v)
+
+
+def _two_units(qa, qb):
+    a, bad_a = _unit(_f64(qa))
+    b, bad_b = _unit(_f64(qb))
+    return a, b, bad_a | bad_b
+
+
+def _pose_out(q, p, bad, dtype):
+    return _out(_nan_rows(q, bad), dtype), _out(_nan_rows(p, bad), dtype)
+
+
+@_quiet
+def pose_multiply(device, qa, pa, qb, pb, check=False):
+    """T_a T_b (b applied first): (q̂a ⊗ q̂b, R(q̂a) pb + pa)."""
+    a, b, bad = _two_units(qa, qb)
+    _report(bad, check)
+    return _pose_out(_hamilton(a, b), _turn(_rotation_matrix(a), _f64(pb)) + _f64(pa), bad, qa.dtype)
+
+
+@_quiet
+def pose_inverse(device, q, p, check=False):
+    """T⁻¹ = (conj(q̂), −R(q̂)ᵀ p)."""
+    a, bad = _unit(_f64(q))
+    _report(bad, check)
+    return _pose_out(_conj(a), -_turn_back(_rotation_matrix(a), _f64(p)), bad, q.dtype)
+
+
+@_quiet
+def relative_pose(device, qa, pa, qb, pb, check=False):
+    """T_a⁻¹ T_b = (conj(q̂a) ⊗ q̂b, R(q̂a)ᵀ (pb − pa)): b seen from a."""
+    a, b, bad = _two_units(qa, qb)
+    _report(bad, check)
+    return _pose_out(_hamilton(_conj(a), b), _turn_back(_rotation_matrix(a), _f64(pb) - _f64(pa)), bad, qa.dtype)
+
+
+@_quiet
+def transform_points(device, q, p, x, check=False):
+    """R(q̂) x + p."""
+    a, bad = _unit(_f64(q))
+    _report(bad, check)
+    return _out(_nan_rows(_turn(_rotation_matrix(a), _f64(x)) + _f64(p), bad), q.dtype)
+
+
+@_quiet
+def to_dual_quaternion(device, q, p, check=False):
+    """The unit dual quaternion r + ε d of the pose: r = q̂, d = ½ (p, 0) ⊗ q̂, as (..., 8) = (r, d)
+    (Kavan et al., "Geometric skinning with approximate dual quaternion blending", ACM TOG 27(4), 2008)."""
+    a, bad = _unit(_f64(q))
+    _report(bad, check)
+    pure = np.concatenate([_f64(p), np.zeros((len(a), 1))], axis=1)
+    return _out(_nan_rows(np.concatenate([a, 0.5 * _hamilton(pure, a)], axis=1), bad), q.dtype)
+
+
+@_quiet
+def from_dual_quaternion(device, dq, check=False):
+    """(r̂, 2 vec(d ⊗ conj(r)) / |r|²) of r + ε d; any scale of r (a non-unit dual quaternion is the
+    same pose: the part of d along r only adds to the scalar part of d ⊗ conj(r)).
+
+    With u = r / max|r_i| the translation is 2 vec(d ⊗ conj(u)) / (max|r_i| (u·u)): no overflow in |r|².
+    Bad: zero or non-finite real part r (the dual part is data).
+    """
+    x = _f64(dq)
+    m, u, bad = _scaled(x[:, :4])
+    _report(bad, check)
+    rhat = u / np.sqrt(np.sum(u * u, axis=1))[:, None]
+    p = 2.0 * _hamilton(x[:, 4:], _conj(u))[:, :3] / (m * np.sum(u * u, axis=1))[:, None]
+    return _pose_out(rhat, p, bad, dq.dtype)
+
+
+def _screw_setup(qa, pa, qb, pb):
+    """The per-pair part of ScLERP: the screw parameters of the relative motion T_a⁻¹ T_b.
+
+    Returns (a, b, R(a), u, h, pd, bad): the units â and b̂' = ±b̂ on â's hemisphere (the shorter
+    path), â's matrix, and the relative motion as a rotation d = conj(â) ⊗ b̂' = (sin h u, cos h)
+    by θ = 2h (h in [0, π/2]) about the unit axis u (u = 0 where d is the identity) and the
+    translation pd = R(â)ᵀ (pb − pa).  Kavan et al. (2008) write the same screw motion as the
+    dual quaternion power (T_a⁻¹ T_b)^t with the screw parameters (θ, d, l, m): angle θ, pitch
+    distance d = u·pd along the axis l = u and moment m = c × u of a point c of the axis line.
+    """
+    a, b, bad = _two_units(qa, qb)
+    b = np.where((np.sum(a * b, axis=1) < 0)[:, None], -b, b)
+    d = _hamilton(_conj(a), b)
+    v = d[:, :3]
+    mv = np.max(np.abs(v), axis=1)
+    s = mv * np.sqrt(np.sum((v / np.where(mv == 0, 1.0, mv)[:, None]) ** 2, axis=1))  # |v| = sin h
+    h = np.arctan2(s, d[:, 3])
+    u = v / np.where(s == 0, 1.0, s)[:, None]
+    ra = _rotation_matrix(a)
+    pd = _turn_back(ra, _f64(pb) - _f64(pa))
+    return a, b, ra, u, h, pd, bad
+
+
+def _screw_at(a, pa, b, pb, ra, u, h, pd, t):
+    """ScLERP at t of the pairs set up by :func:`_screw_setup` (every argument broadcast to t's shape).
+
+    The screw motion at constant speed: rotation by tθ about the axis line and translation t·d
+    along it.  With pd = (I − R_θ) c + d u for a point c of the axis (c ⊥ u) and p⊥ = pd − d u,
+    the motion at t moves the origin to (I − R_tθ) c + t d u.  Kavan et al.'s c (and m = c × u)
+    involve cot(θ/2), which blows up as θ -> 0 (pure translation); in the plane ⊥ u the rotations
+    are complex factors, and (1 − e^{itθ}) / (1 − e^{iθ}) = e^{i(t−1)θ/2} sin(tθ/2) / sin(θ/2), so
+
+        p_t = t d u + k (cos β p⊥ + sin β (u × p⊥)),   β = (t − 1) h,   k = sin(th) / sin(h),
+        q_t = (k sin(h) u, cos(th))  (= slerp(identity, d, t)),
+
+    with k in its sinc form t sinc(th) / sinc(h): no division by zero, and θ -> 0 gives
+    p_t -> t pd whatever u is (u = 0 at the identity).  Then T_a T_t = (â ⊗ q_t, R(â) p_t + pa),
+    exactly (â, pa) at t = 0, and (b̂', pb) is returned exactly at t = 1.
+    """
+    k = t * _sinc(t * h) / _sinc(h)
+    beta = (t - 1.0) * h
+    along = np.sum(u * pd, axis=-1)
+    perp = pd - along[..., None] * u
+    pt = (t * along)[..., None] * u + k[..., None] * (np.cos(beta)[..., None] * perp
+                                                      + np.sin(beta)[..., None] * np.cross(u, perp))
+    qt = np.concatenate([(k * np.sin(h))[..., None] * u, np.cos(t * h)[..., None]], axis=-1)
+    q = _hamilton(a, qt)
+    p = _turn(ra, pt) + pa
+    end = (t == 1.0)[..., None]
+    return np.where(end, b, q), np.where(end, pb, p)
+
+
+@_quiet
+def sclerp(device, qa, pa, qb, pb, t, check=False):
+    """Screw linear interpolation T_a (T_a⁻¹ T_b)^t along the shorter path (see :func:`_screw_at`).
+
+    Any real t (extrapolation continues the screw).  Bad: zero or non-finite qa or qb.
+    """
+    a, b, ra, u, h, pd, bad = _screw_setup(qa, pa, qb, pb)
+    _report(bad, check)
+    q, p = _screw_at(a, _f64(pa), b, _f64(pb), ra, u, h, pd, _f64(t))
+    return _pose_out(q, p, bad, qa.dtype)
+
+
+@_quiet
+def sclerp_grid(device, qa, pa, qb, pb, t, check=False):
+    """out[n, m] = sclerp(qa[n], pa[n], qb[n], pb[n], t[m]): (N, M, 4) and (N, M, 3).
+
+    Bad: zero or non-finite qa[n] or qb[n]; the reported index is the pair index n.
+    """
+    a, b, ra, u, h, pd, bad = _screw_setup(qa, pa, qb, pb)
+    _report(bad, check)
+    pair = (slice(None), None)
+    q, p = _screw_at(a[pair], _f64(pa)[pair], b[pair], _f64(pb)[pair], ra[pair], u[pair], h[pair], pd[pair],
+                     _f64(t)[None, :])
+    return _pose_out(q, p, bad, qa.dtype)
+
+
+# --------------------------------------------------------------------------------------
 # host-only helpers (not table ops)
 
 
