@@ -383,19 +383,14 @@ def rotate(q, v):
     """
     u, bad = normalize_robust(q)
 
-    def turned(r, w, vec):
-        t = tuple(2.0 * c for c in cross(r, vec))
-        d = cross(r, t)
-        return tuple(vec[i] + w * t[i] + d[i] for i in range(3))
-
     def exact(*args):
         c, _, _, _, inv_scale = prescale(args[4:7])
-        return tuple(x * inv_scale for x in turned(args[:3], args[3], c))
+        return tuple(x * inv_scale for x in _turned(args[:3], args[3], c))
 
     def regular(*args):
         return tuple(args[7:])
 
-    out = dr.if_stmt(tuple(u) + tuple(v) + turned(u[:3], u[3], v), _below_fast_range(v), exact, regular)
+    out = dr.if_stmt(tuple(u) + tuple(v) + _turned(u[:3], u[3], v), _below_fast_range(v), exact, regular)
     return out, bad
 
 
@@ -852,3 +847,151 @@ def slerp_grid_block(q0, q1, t, m_times: int, block, extrapolate=True, size=GRID
         j = first + k
         comps.extend(slerp_from_record(rec, dr.gather(Float, t, dr.select(j < m, j, last)), extrapolate))
     return tuple(comps), bad
+
+
+# --------------------------------------------------------------------------- rotation vectors, angles, signs
+
+
+def canonical(q):
+    """±q with w > 0; w == 0: the first nonzero of (x, y, z) positive (SciPy's canonical form).
+
+    Decided on the exactly prescaled q (DAZ would read subnormal components as 0); the negation of
+    q itself is a sign flip, which flush-to-zero does not touch."""
+    x, y, z, w = prescale(q)[0]
+    neg = (w < 0) | ((w == 0) & ((x < 0) | ((x == 0) & ((y < 0) | ((y == 0) & (z < 0))))))
+    return tuple(dr.select(neg, -c, c) for c in q)
+
+
+def _length(v):
+    """|v| on the exactly prescaled v (no overflow, and subnormal components survive DAZ); 0 for v = 0."""
+    c, zero, _, _, inv_scale = prescale(v)
+    return dr.select(zero, 0.0, dr.sqrt(dot(c, c)) * inv_scale)
+
+
+def _sinc(x):
+    """sin(x)/x; the series 1 - x²/6 + x⁴/120 below |x| = 1e-3."""
+    x2 = x * x
+    small = dr.abs(x) < 1e-3
+    return dr.select(small, 1.0 - x2 / 6.0 + x2 * x2 / 120.0, dr.sin(x) / dr.select(small, 1.0, x))
+
+
+def to_rotvec(q):
+    """(θ/|r| · r, bad) with θ = 2 atan2(|r|, w) after w >= 0; 2/w · r at r = 0 (the zero vector)."""
+    u, bad = normalize_robust(q)
+    neg = u[3] < 0
+    x, y, z, w = (dr.select(neg, -c, c) for c in u)
+    s = _length((x, y, z))
+    factor = dr.select(s == 0, 2.0 / w, 2.0 * atan2(s, w) / dr.select(s == 0, 1.0, s))
+    return (factor * x, factor * y, factor * z), bad
+
+
+def from_rotvec(v):
+    """((½ sinc(θ/2) v, cos(θ/2)), bad) with θ = |v| (the exp map); bad: a non-finite component."""
+    half = 0.5 * _length(v)
+    k = 0.5 * _sinc(half)
+    return (k * v[0], k * v[1], k * v[2], dr.cos(half)), ~finite(*v)
+
+
+def angle_between(a, b):
+    """(4 atan2(|â − b̂'|, |â + b̂'|), bad): twice the angle between the units on one hemisphere."""
+    p, r, bad = _hemisphere(a, b)
+    diff = tuple(p[i] - r[i] for i in range(4))
+    summ = tuple(p[i] + r[i] for i in range(4))
+    return 4.0 * atan_ratio(dr.sqrt(dot(diff, diff)), dr.sqrt(dot(summ, summ))), bad
+
+
+# --------------------------------------------------------------------------- poses (q, p), T = [R(q) p; 0 1]
+
+
+def _conj(q):
+    return (-q[0], -q[1], -q[2], q[3])
+
+
+def _turned(r, w, vec):
+    """R(u) vec for the unit u = (r, w): vec + w t + r × t with t = 2 (r × vec)."""
+    t = tuple(2.0 * c for c in cross(r, vec))
+    d = cross(r, t)
+    return tuple(vec[i] + w * t[i] + d[i] for i in range(3))
+
+
+def _turn(u, vec):
+    return _turned(u[:3], u[3], vec)
+
+
+def _plus(a, b):
+    return tuple(x + y for x, y in zip(a, b))
+
+
+def pose_multiply(qa, pa, qb, pb):
+    a, bad_a = normalize_robust(qa)
+    b, bad_b = normalize_robust(qb)
+    return (multiply(a, b), _plus(_turn(a, pb), pa)), bad_a | bad_b
+
+
+def pose_inverse(q, p):
+    a, bad = normalize_robust(q)
+    c = _conj(a)
+    return (c, tuple(-x for x in _turn(c, p))), bad
+
+
+def relative_pose(qa, pa, qb, pb):
+    a, bad_a = normalize_robust(qa)
+    b, bad_b = normalize_robust(qb)
+    c = _conj(a)
+    return (multiply(c, b), _turn(c, tuple(y - x for x, y in zip(pa, pb)))), bad_a | bad_b
+
+
+def transform_points(q, p, x):
+    a, bad = normalize_robust(q)
+    return _plus(_turn(a, x), p), bad
+
+
+def to_dual_quaternion(q, p):
+    """((r, d), bad) as 8 components: r = q̂, d = ½ (p, 0) ⊗ q̂."""
+    a, bad = normalize_robust(q)
+    zero = dr.zeros(type(q[0]), dr.width(q[0]))
+    d = multiply((0.5 * p[0], 0.5 * p[1], 0.5 * p[2], zero), a)
+    return tuple(a) + tuple(d), bad
+
+
+def from_dual_quaternion(dq):
+    """((r̂, 2 vec(d ⊗ conj(r)) / |r|²), bad) on the prescaled u = r s: 2 s vec(d ⊗ conj(u)) / u·u."""
+    u, zero, nonfinite, scale, _ = prescale(dq[:4])
+    uu = dot(u, u)
+    e = multiply(dq[4:], _conj(u))
+    k = 2.0 / uu
+    r = inv_sqrt(uu)
+    return (tuple(c * r for c in u), tuple((e[i] * scale) * k for i in range(3))), zero | nonfinite
+
+
+# --------------------------------------------------------------------------- screw interpolation
+
+
+def sclerp(qa, pa, qb, pb, t):
+    """((q, p), bad): ScLERP as ``quatpose.reference._screw_setup`` / ``_screw_at``.
+
+    The screw parameters of T_a⁻¹ T_b: d = conj(â) ⊗ b̂' = (sin h u, cos h), pd = R(â)ᵀ (pb − pa);
+    then q = â ⊗ (sin(th) u, cos(th)) and p = pa + t (pb − pa) + R(â) ((k cos β − t) p⊥ + k sin β u × p⊥)
+    with k = t sinc(th) / sinc(h), β = (t − 1) h; exactly (b̂', pb) at t = 1.
+    """
+    a, b, bad = _hemisphere(qa, qb)
+    c = _conj(a)
+    d = multiply(c, b)
+    s = _length(d[:3])
+    inv = 1.0 / dr.select(s == 0, 1.0, s)
+    u = tuple(dr.select(s == 0, 0.0, x * inv) for x in d[:3])
+    h = atan2(s, d[3])
+    pd = _turn(c, tuple(y - x for x, y in zip(pa, pb)))
+    th = t * h
+    k = t * _sinc(th) / _sinc(h)
+    sb, cb = dr.sincos((t - 1.0) * h)
+    st, ct = dr.sincos(th)
+    along = dot(u, pd)
+    perp = tuple(pd[i] - along * u[i] for i in range(3))
+    side = cross(u, perp)
+    kc, ks = k * cb - t, k * sb
+    bend = tuple(kc * perp[i] + ks * side[i] for i in range(3))
+    q = multiply(a, (st * u[0], st * u[1], st * u[2], ct))
+    p = _plus(tuple(pa[i] + t * (pb[i] - pa[i]) for i in range(3)), _turn(a, bend))
+    end = t == 1.0
+    return (tuple(dr.select(end, y, x) for x, y in zip(q, b)), tuple(dr.select(end, y, x) for x, y in zip(p, pb))), bad

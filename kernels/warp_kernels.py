@@ -1197,16 +1197,16 @@ def _screw_setup(qa: FlatArray, pa: FlatArray, qb: FlatArray, pb: FlatArray, i: 
 @wp.func
 def _screw_at(a: wp.vec4d, pa: wp.vec3d, b: wp.vec4d, pb: wp.vec3d, u: wp.vec3d, h: wp.float64, pd: wp.vec3d,
               t: wp.float64):
-    """ScLERP at t (``quatpose.reference._screw_at``): p_t = t d u + k (cos β p⊥ + sin β u × p⊥),
-    q_t = (sin(th) u, cos(th)), k = t sinc(th) / sinc(h), β = (t - 1) h; then T_a T_t; t = 1: (b, pb)."""
+    """ScLERP at t (``quatpose.reference._screw_at``): q = a ⊗ (sin(th) u, cos(th)) and
+    p = pa + t (pb - pa) + R(a) ((k cos β - t) p⊥ + k sin β u × p⊥), k = t sinc(th) / sinc(h),
+    β = (t - 1) h; t = 1: (b, pb)."""
     k = t * _sinc(t * h) / _sinc(h)
     beta = (t - wp.float64(1.0)) * h
-    along = wp.dot(u, pd)
-    perp = pd - u * along
-    pt = u * (t * along) + (perp * wp.cos(beta) + _cross(u, perp) * wp.sin(beta)) * k
+    perp = pd - u * wp.dot(u, pd)
+    bend = perp * (k * wp.cos(beta) - t) + _cross(u, perp) * (k * wp.sin(beta))
     sh = wp.sin(t * h)
     q = _hamilton(a, wp.vec4d(sh * u[0], sh * u[1], sh * u[2], wp.cos(t * h)))
-    p = _turn(a, pt) + pa
+    p = pa + (pb - pa) * t + _turn(a, bend)
     end = t == wp.float64(1.0)
     return wp.where(end, b, q), wp.where(end, pb, p)
 

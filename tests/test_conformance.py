@@ -125,8 +125,9 @@ def test_every_backend_implements_the_whole_table(any_backend):
 
 
 def test_every_op_has_a_conformance_case():
-    """The spec's ops are exactly those the suite measures (the grid by test_slerp_grid)."""
+    """The spec's ops are exactly those the suite measures (the grids by test_slerp_grid and
+    tests/test_poses.py::test_sclerp_grid)."""
     from quatpose import ops
 
-    measured = {case.op for case in CASES.values()} | {"slerp_grid"}
+    measured = {case.op for case in CASES.values()} | {"slerp_grid", "sclerp_grid"}
     assert measured == set(ops.OPS), f"no conformance case for {sorted(set(ops.OPS) - measured)}"

@@ -561,4 +561,100 @@ QP_INLINE qp_quat qp_slerp_mix(qp_quat p, qp_quat r, realv w0, realv w1) {
     return o;
 }
 
+/* ------------------------------------------------------------------------- poses */
+
+QP_INLINE qp_quat qp_conj(qp_quat q) {
+    qp_quat r = {-q.x, -q.y, -q.z, q.w};
+    return r;
+}
+
+QP_INLINE qp_vec3 qp_add3(qp_vec3 a, qp_vec3 b) {
+    qp_vec3 r = {a.x + b.x, a.y + b.y, a.z + b.z};
+    return r;
+}
+
+QP_INLINE qp_vec3 qp_sub3(qp_vec3 a, qp_vec3 b) {
+    qp_vec3 r = {a.x - b.x, a.y - b.y, a.z - b.z};
+    return r;
+}
+
+QP_INLINE qp_vec3 qp_select3(intv c, qp_vec3 a, qp_vec3 b) {
+    qp_vec3 r = {c ? a.x : b.x, c ? a.y : b.y, c ? a.z : b.z};
+    return r;
+}
+
+/* sin(x)/x for any finite x: the polynomial within QP_POLY_XMAX, else a reduced sine (rare: the
+ * lanes beyond are computed only when some lane is there) */
+QP_INLINE realv qp_sinc(realv x) {
+    realv r = qp_sinc_w(x * x);
+    intv far = fabs(x) > QP_R(QP_POLY_XMAX);
+    if (QP_ANY(far)) r = far ? qp_sin(x) / x : r;
+    return r;
+}
+
+/* |v| of a 3-vector without overflow or underflow (v scaled by an exact power of two); 0 for v = 0 */
+QP_INLINE realv qp_length3(qp_vec3 v) {
+    realv sc = qp_pow2_scale(qp_maxabs3(v));
+    qp_vec3 u = qp_scale3(v, sc);
+    return sqrt(qp_dot3(u, u)) / sc;
+}
+
+/* The unit q^ of a pose's quaternion and its rotation form (u, s) of qp_rotation_of, from one scaling */
+QP_INLINE qp_quat qp_pose_rotation(qp_quat q, intv *bad, qp_quat *u, realv *s) {
+    qp_quat unit = qp_unit_scaled(q, bad, u);
+    *s = QP_R(2) / qp_dot4(*u, *u);
+    return unit;
+}
+
+/* ScLERP (as quatpose.reference._screw_setup / _screw_at): the screw parameters of T_a^-1 T_b,
+ * computed once per pair, then the pose at any t. */
+typedef struct {
+    qp_quat a, b;        /* the units; b on a's hemisphere (the shorter path) */
+    qp_vec3 pa, pb, u, pd; /* the ends' positions, the axis (0 at the identity), R(a)^T (pb - pa) */
+    realv h, inv_sinc_h; /* half the relative rotation angle, in [0, pi/2], and 1 / sinc(h) */
+    intv bad;
+} qp_screw;
+
+QP_INLINE void qp_screw_setup(qp_screw *s, qp_quat qa, qp_vec3 pa, qp_quat qb, qp_vec3 pb) {
+    intv bad0, bad1;
+    qp_quat u0, u1;
+    realv s0;
+    s->a = qp_pose_rotation(qa, &bad0, &u0, &s0);
+    qp_quat b = qp_unit_scaled(qb, &bad1, &u1);
+    s->b = qp_select(qp_flip(s->a, b, u0, u1), qp_neg(b), b);
+    s->bad = bad0 | bad1;
+    s->pa = pa;
+    s->pb = pb;
+    qp_quat d = qp_mul(qp_conj(s->a), s->b); /* (sin h u, cos h) */
+    qp_vec3 v = {d.x, d.y, d.z};
+    realv len = qp_length3(v);
+    intv zero = len == QP_R(0);
+    realv inv = QP_R(1) / (zero ? QP_R(1) : len);
+    s->u = qp_scale3(v, zero ? QP_R(0) : inv);
+    s->h = qp_atan2(len, d.w);
+    s->inv_sinc_h = QP_R(1) / qp_sinc_w(s->h * s->h);
+    s->pd = qp_rotated(qp_conj(u0), s0, qp_sub3(pb, pa));
+}
+
+/* q = a (sin(th) u, cos(th)), p = pa + t (pb - pa) + R(a) ((k cos b - t) p_perp + k sin b u x p_perp)
+ * (the straight line plus the screw's bend), k = t sinc(th) / sinc(h), b = (t - 1) h; exactly (b, pb)
+ * at t = 1 */
+QP_INLINE void qp_screw_at(const qp_screw *s, realv t, qp_quat *q, qp_vec3 *p) {
+    realv th = t * s->h;
+    realv k = t * qp_sinc(th) * s->inv_sinc_h;
+    realv sb, cb, st, ct;
+    qp_sincos((t - QP_R(1)) * s->h, &sb, &cb);
+    qp_sincos(th, &st, &ct);
+    qp_vec3 u = s->u;
+    qp_vec3 perp = qp_sub3(s->pd, qp_scale3(u, qp_dot3(u, s->pd)));
+    qp_vec3 side = qp_cross(u, perp);
+    realv kc = k * cb - t, ks = k * sb;
+    qp_vec3 bend = {kc * perp.x + ks * side.x, kc * perp.y + ks * side.y, kc * perp.z + ks * side.z};
+    qp_vec3 line = qp_add3(s->pa, qp_scale3(qp_sub3(s->pb, s->pa), t));
+    qp_quat qt = {st * u.x, st * u.y, st * u.z, ct};
+    intv end = t == QP_R(1);
+    *q = qp_select(end, s->b, qp_mul(s->a, qt));
+    *p = qp_select3(end, s->pb, qp_add3(line, qp_rotated(s->a, QP_R(2), bend)));
+}
+
 #endif /* QUATPOSE_QUAT_H */

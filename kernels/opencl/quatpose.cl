@@ -788,3 +788,233 @@ __kernel void qp_slerp_grid(long n, long m, __global const real *q0, __global co
     if (stream) qp_stream_fence();
 #endif
 }
+
+/* ------------------------------------------------------------------------- rotation vectors, angles, signs */
+
+/* w < 0, or w == 0 and the first nonzero of (x, y, z) negative: negated (SciPy's canonical form) */
+__kernel void qp_canonical(long n, __global const real *q, __global real *out) {
+    QP_BEGIN
+    qp_quat a = qp_ld4(q, e0, n);
+    realv z = QP_R(0);
+    intv neg = (a.w < z) | ((a.w == z) & ((a.x < z) | ((a.x == z) & ((a.y < z) | ((a.y == z) & (a.z < z))))));
+    qp_st4(out, e0, n, qp_select(neg, qp_neg(a), a));
+}
+
+/* the log map: theta / |r| * r with theta = 2 atan2(|r|, w) after w >= 0; 2 / w * r at r = 0 */
+__kernel void qp_to_rotvec(long n, __global const real *q, __global real *out, __global int *bad, int check) {
+    QP_BEGIN
+    intv badm;
+    qp_quat u = qp_unit(qp_ld4(q, e0, n), &badm);
+    u = qp_select(u.w < QP_R(0), qp_neg(u), u);
+    qp_vec3 r = {u.x, u.y, u.z};
+    realv len = qp_length3(r);
+    intv zero = len == QP_R(0);
+    realv factor = zero ? QP_R(2) / u.w : QP_R(2) * qp_atan2_pos(len, u.w) / (zero ? QP_R(1) : len);
+    if (check) qp_report(bad, e0, badm);
+    qp_st3(out, e0, n, qp_nan_where3(badm, qp_scale3(r, factor)));
+}
+
+/* the exp map: (1/2 sinc(theta/2) v, cos(theta/2)), theta = |v|; bad: a non-finite component */
+__kernel void qp_from_rotvec(long n, __global const real *rotvec, __global real *out, __global int *bad, int check) {
+    QP_BEGIN
+    qp_vec3 v = qp_ld3(rotvec, e0, n);
+    intv badm = qp_nonfinite(v.x) | qp_nonfinite(v.y) | qp_nonfinite(v.z);
+    realv ha = QP_R(0.5) * qp_length3(v);
+    realv s, c;
+    qp_sincos(ha, &s, &c);
+    realv sinc = ha > QP_R(QP_POLY_XMAX) ? s / ha : qp_sinc_w(ha * ha);
+    qp_quat r = {QP_R(0.5) * sinc * v.x, QP_R(0.5) * sinc * v.y, QP_R(0.5) * sinc * v.z, c};
+    if (check) qp_report(bad, e0, badm);
+    qp_st4(out, e0, n, qp_nan_where(badm, r));
+}
+
+/* twice the angle between the units on one hemisphere: 4 atan2(|p - r|, |p + r|), in [0, pi] */
+__kernel void qp_angle_between(long n, __global const real *a, __global const real *b, __global real *out,
+                               __global int *bad, int check) {
+    QP_BEGIN
+    intv bad0, bad1;
+    qp_quat u0, u1;
+    qp_quat p = qp_unit_scaled(qp_ld4(a, e0, n), &bad0, &u0);
+    qp_quat r = qp_unit_scaled(qp_ld4(b, e0, n), &bad1, &u1);
+    r = qp_select(qp_flip(p, r, u0, u1), qp_neg(r), r);
+    qp_quat dm = {p.x - r.x, p.y - r.y, p.z - r.z, p.w - r.w};
+    qp_quat dp = {p.x + r.x, p.y + r.y, p.z + r.z, p.w + r.w};
+    realv angle = QP_R(4) * qp_atan_le1(sqrt(qp_dot4(dm, dm)), sqrt(qp_dot4(dp, dp)));
+    intv badm = bad0 | bad1;
+    if (check) qp_report(bad, e0, badm);
+    qp_st1(out, e0, n, badm ? QP_NAN : angle);
+}
+
+/* ------------------------------------------------------------------------- poses (q, p), T = [R(q) p; 0 1] */
+
+/* T_a T_b = (a b, R(a) pb + pa) */
+__kernel void qp_pose_multiply(long n, __global const real *qa, __global const real *pa, __global const real *qb,
+                               __global const real *pb, __global real *out_q, __global real *out_p,
+                               __global int *bad, int check) {
+    QP_BEGIN
+    intv bad0, bad1;
+    qp_quat u;
+    realv s;
+    qp_quat a = qp_pose_rotation(qp_ld4(qa, e0, n), &bad0, &u, &s);
+    qp_quat b = qp_unit(qp_ld4(qb, e0, n), &bad1);
+    qp_vec3 p = qp_add3(qp_rotated(u, s, qp_ld3(pb, e0, n)), qp_ld3(pa, e0, n));
+    intv badm = bad0 | bad1;
+    if (check) qp_report(bad, e0, badm);
+    qp_st4(out_q, e0, n, qp_nan_where(badm, qp_mul(a, b)));
+    qp_st3(out_p, e0, n, qp_nan_where3(badm, p));
+}
+
+/* T^-1 = (conj q, -R(q)^T p) */
+__kernel void qp_pose_inverse(long n, __global const real *q, __global const real *p, __global real *out_q,
+                              __global real *out_p, __global int *bad, int check) {
+    QP_BEGIN
+    intv badm;
+    qp_quat u;
+    realv s;
+    qp_quat a = qp_pose_rotation(qp_ld4(q, e0, n), &badm, &u, &s);
+    qp_vec3 r = qp_rotated(qp_conj(u), s, qp_ld3(p, e0, n));
+    qp_vec3 minus = {-r.x, -r.y, -r.z};
+    if (check) qp_report(bad, e0, badm);
+    qp_st4(out_q, e0, n, qp_nan_where(badm, qp_conj(a)));
+    qp_st3(out_p, e0, n, qp_nan_where3(badm, minus));
+}
+
+/* T_a^-1 T_b = (conj(a) b, R(a)^T (pb - pa)) */
+__kernel void qp_relative_pose(long n, __global const real *qa, __global const real *pa, __global const real *qb,
+                               __global const real *pb, __global real *out_q, __global real *out_p,
+                               __global int *bad, int check) {
+    QP_BEGIN
+    intv bad0, bad1;
+    qp_quat u;
+    realv s;
+    qp_quat a = qp_pose_rotation(qp_ld4(qa, e0, n), &bad0, &u, &s);
+    qp_quat b = qp_unit(qp_ld4(qb, e0, n), &bad1);
+    qp_vec3 p = qp_rotated(qp_conj(u), s, qp_sub3(qp_ld3(pb, e0, n), qp_ld3(pa, e0, n)));
+    intv badm = bad0 | bad1;
+    if (check) qp_report(bad, e0, badm);
+    qp_st4(out_q, e0, n, qp_nan_where(badm, qp_mul(qp_conj(a), b)));
+    qp_st3(out_p, e0, n, qp_nan_where3(badm, p));
+}
+
+/* R(q) x + p */
+__kernel void qp_transform_points(long n, __global const real *q, __global const real *p, __global const real *x,
+                                  __global real *out, __global int *bad, int check) {
+    QP_BEGIN
+    intv badm;
+    qp_quat u;
+    realv s;
+    qp_rotation_of(qp_ld4(q, e0, n), &badm, &u, &s);
+    qp_vec3 r = qp_add3(qp_rotated(u, s, qp_ld3(x, e0, n)), qp_ld3(p, e0, n));
+    if (check) qp_report(bad, e0, badm);
+    qp_st3(out, e0, n, qp_nan_where3(badm, r));
+}
+
+/* (r, d) = (q, 1/2 (p, 0) q), 8 reals per element */
+__kernel void qp_to_dual_quaternion(long n, __global const real *q, __global const real *p, __global real *out,
+                                    __global int *bad, int check) {
+    QP_BEGIN
+    intv badm;
+    qp_quat r = qp_unit(qp_ld4(q, e0, n), &badm);
+    qp_vec3 t = qp_scale3(qp_ld3(p, e0, n), QP_R(0.5));
+    qp_quat pure = {t.x, t.y, t.z, QP_R(0)};
+    qp_quat d = qp_mul(pure, r);
+    realv m[8] = {r.x, r.y, r.z, r.w, d.x, d.y, d.z, d.w};
+    for (int k = 0; k < 8; ++k) m[k] = badm ? QP_NAN : m[k];
+    if (check) qp_report(bad, e0, badm);
+    qp_stk(out, 8, e0, n, m);
+}
+
+/* (r / |r|, 2 vec(d conj(r)) / |r|^2), with u = r s (s a power of two): 2 s vec(d conj(u)) / u.u */
+__kernel void qp_from_dual_quaternion(long n, __global const real *dq, __global real *out_q, __global real *out_p,
+                                      __global int *bad, int check) {
+    QP_BEGIN
+    realv c[8];
+    qp_ldk(dq, 8, e0, n, c);
+    qp_quat r = {c[0], c[1], c[2], c[3]}, d = {c[4], c[5], c[6], c[7]};
+    realv sc = qp_pow2_scale(qp_maxabs4(r));
+    qp_quat u = qp_scale(r, sc);
+    realv uu = qp_dot4(u, u);
+    intv badm = qp_bad_uu(uu);
+    qp_quat e = qp_mul(d, qp_conj(u));
+    realv k = QP_R(2) / uu;
+    qp_vec3 p = {(e.x * sc) * k, (e.y * sc) * k, (e.z * sc) * k};
+    if (check) qp_report(bad, e0, badm);
+    qp_st4(out_q, e0, n, qp_nan_where(badm, qp_scale(u, QP_R(1) / sqrt(uu))));
+    qp_st3(out_p, e0, n, qp_nan_where3(badm, p));
+}
+
+/* ------------------------------------------------------------------------- screw interpolation */
+
+__kernel void qp_sclerp(long n, __global const real *qa, __global const real *pa, __global const real *qb,
+                        __global const real *pb, __global const real *t, __global real *out_q, __global real *out_p,
+                        __global int *bad, int check) {
+    QP_BEGIN
+    qp_screw s;
+    qp_screw_setup(&s, qp_ld4(qa, e0, n), qp_ld3(pa, e0, n), qp_ld4(qb, e0, n), qp_ld3(pb, e0, n));
+    qp_quat q;
+    qp_vec3 p;
+    qp_screw_at(&s, qp_ld1(t, e0, n), &q, &p);
+    if (check) qp_report(bad, e0, s.bad);
+    qp_st4(out_q, e0, n, qp_nan_where(s.bad, q));
+    qp_st3(out_p, e0, n, qp_nan_where3(s.bad, p));
+}
+
+/* Components k < K of the rows rows[l] of p, lane l (a gather: lanes of a grid read different pairs) */
+QP_INLINE void qp_gather(__global const real *p, const int K, const long *rows, realv *c) {
+#if VW == 1
+    for (int k = 0; k < K; ++k) c[k] = p[rows[0] * K + k];
+#else
+    qp_lanes u[4];
+    for (int l = 0; l < VW; ++l)
+        for (int k = 0; k < K; ++k) u[k].s[l] = p[rows[l] * K + k];
+    for (int k = 0; k < K; ++k) c[k] = u[k].v;
+#endif
+}
+
+/* the smallest rows[l] of the bad lanes (the pair index of a grid) */
+QP_INLINE void qp_report_rows(__global int *bad, intv badm, const long *rows) {
+#if VW == 1
+    if (badm) atomic_min(bad, (int)rows[0]);
+#else
+    if (any(badm)) {
+        qp_ilanes u;
+        u.v = badm;
+        int first = INT_MAX;
+        for (int l = 0; l < VW; ++l) first = u.s[l] ? min(first, (int)rows[l]) : first;
+        atomic_min(bad, first);
+    }
+#endif
+}
+
+/* out[a, b] = sclerp(pair a, t[b]), (n, m, 4) and (n, m, 3): the VW consecutive flat outputs
+ * [e0, e0 + VW) per work-item, each lane gathering its pair (the screw set up per output); the
+ * reported bad index is the pair a. */
+__kernel void qp_sclerp_grid(long n, long m, __global const real *qa, __global const real *pa,
+                             __global const real *qb, __global const real *pb, __global const real *t,
+                             __global real *out_q, __global real *out_p, __global int *bad, int check) {
+    long total = n * m;
+    long e0 = get_global_id(0) * (long)VW;
+    if (e0 >= total) return;
+    long pair[VW], time[VW];
+    for (int l = 0; l < VW; ++l) {
+        long o = min(e0 + l, total - 1);
+        pair[l] = o / m;
+        time[l] = o - pair[l] * m;
+    }
+    realv c[4], d[4], e[3], f[3], tt[1];
+    qp_gather(qa, 4, pair, c);
+    qp_gather(qb, 4, pair, d);
+    qp_gather(pa, 3, pair, e);
+    qp_gather(pb, 3, pair, f);
+    qp_gather(t, 1, time, tt);
+    qp_quat a = {c[0], c[1], c[2], c[3]}, b = {d[0], d[1], d[2], d[3]};
+    qp_vec3 p0 = {e[0], e[1], e[2]}, p1 = {f[0], f[1], f[2]};
+    qp_screw s;
+    qp_screw_setup(&s, a, p0, b, p1);
+    qp_quat q;
+    qp_vec3 p;
+    qp_screw_at(&s, tt[0], &q, &p);
+    if (check) qp_report_rows(bad, s.bad, pair);
+    qp_st4(out_q, e0, total, qp_nan_where(s.bad, q));
+    qp_st3(out_p, e0, total, qp_nan_where3(s.bad, p));
+}

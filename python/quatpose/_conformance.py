@@ -14,7 +14,8 @@ from typing import Callable
 
 import numpy as np
 
-from . import _api as qp
+from . import _api
+from . import _poses as pose_api
 from . import _edge_cases as edges
 
 N_RANDOM = 100_000
@@ -53,7 +54,7 @@ def _rotate_inputs(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.nda
 
 
 def _matrices(rng: np.random.Generator, n: int) -> tuple[np.ndarray]:
-    random = qp.to_matrix(rng.normal(size=(n, 4)), backend="numpy")
+    random = _api.to_matrix(rng.normal(size=(n, 4)), backend="numpy")
     return (np.concatenate([random, edges.matrices()]),)
 
 
@@ -61,6 +62,82 @@ def _axis_angles(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarr
     axis, angle = edges.axis_angles()
     return (np.concatenate([rng.normal(size=(n, 3)), axis]),
             np.concatenate([rng.uniform(-2 * np.pi, 2 * np.pi, n), angle]))
+
+
+def _positions(rng: np.random.Generator, k: int) -> np.ndarray:
+    """k positions: unit-scale random ones, every tenth 1e3 larger, with the edge vectors (zero, huge,
+    tiny, mixed scales) spread over every seventh row."""
+    p = rng.normal(size=(k, 3))
+    p[::10] *= 1e3
+    corpus = edges.vectors()
+    p[3::7] = np.resize(corpus, (len(p[3::7]), 3))
+    return p
+
+
+def _poses(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+    q = _quaternions(rng, n)
+    return q, _positions(rng, len(q))
+
+
+def _pose_pairs(rng: np.random.Generator, n: int) -> tuple[np.ndarray, ...]:
+    """(qa, pa, qb, pb): random poses and the corpus quaternions with shuffled partners."""
+    qa, pa = _poses(rng, n)
+    qb, pb = _poses(rng, n)
+    return qa, pa, qb[::-1].copy(), pb
+
+
+def _screws(rng: np.random.Generator, n: int) -> tuple[np.ndarray, ...]:
+    """(qa, pa, qb, pb, t): the slerp pairs and times with positions; by row, a fifth each with equal
+    positions, both at the origin (pure rotations), equal rotations (pure translations), long translations."""
+    qa, qb, t = _pairs_and_times(rng, n)
+    k = len(qa)
+    pa, pb = rng.normal(size=(k, 3)), rng.normal(size=(k, 3))
+    kind = np.arange(k) % 5
+    pb[kind == 1] = pa[kind == 1]
+    pa[kind == 2] = pb[kind == 2] = 0.0
+    qb[kind == 3] = qa[kind == 3]
+    pb[kind == 4] = pa[kind == 4] + 1e3 * rng.normal(size=(int(np.sum(kind == 4)), 3))
+    return qa, pa, qb, pb, t
+
+
+def _rotvecs(rng: np.random.Generator, n: int) -> tuple[np.ndarray]:
+    """Random rotation vectors of length up to 4π, the corpus's (angles toward 0 and π), and those
+    lengthened by 2π (the same rotations, w < 0)."""
+    random = rng.normal(size=(n, 3))
+    random *= rng.uniform(0, 4 * np.pi, size=(n, 1)) / np.linalg.norm(random, axis=1, keepdims=True)
+    corpus = pose_api.to_rotvec(edges.quaternions(), backend="numpy")
+    length = np.linalg.norm(corpus, axis=1, keepdims=True)
+    longer = corpus * np.where(length > 0, (length + 2 * np.pi) / np.where(length > 0, length, 1), 1)
+    return (np.concatenate([random, corpus, longer]),)
+
+
+def _dual_quaternions(rng: np.random.Generator, n: int) -> tuple[np.ndarray]:
+    """Unit dual quaternions of random and corpus rotations with positions up to 1e3, scaled by 0.5 … 2
+    and, the corpus, 1e-15 … 1e15 (a scaled dual quaternion is the same pose)."""
+    q = _quaternions(rng, n)
+    p = rng.normal(size=(len(q), 3)) * 10.0 ** rng.uniform(-3, 3, size=(len(q), 1))
+    dq = pose_api.to_dual_quaternion(q, p, backend="numpy")
+    scale = np.concatenate([rng.uniform(0.5, 2.0, n), 10.0 ** rng.uniform(-15, 15, len(q) - n)])
+    return (dq * scale[:, None],)
+
+
+def pose_error(args, got, want, extra: tuple = ()) -> np.ndarray:
+    """Quaternion outputs: absolute; the others (positions, dual quaternions) relative to the row's
+    largest position, input, output or ``extra``, when that is above 1 (positions have any scale)."""
+    got, want = (got, want) if isinstance(got, tuple) else ((got,), (want,))
+    vectors = [_rows(a) for a in args if a.shape[1:] == (3,)] + [_rows(w) for w in want if w.shape[1:] != (4,)]
+    vectors += [_rows(x) for x in extra]
+    scale = np.maximum(1.0, np.max([np.abs(x).max(axis=1) for x in vectors], axis=0)) if vectors else 1.0
+    errors = [np.abs(_rows(g) - _rows(w)).max(axis=1) / (1.0 if w.shape[1:] == (4,) else scale)
+              for g, w in zip(got, want)]
+    return np.max(errors, axis=0)
+
+
+def sclerp_error(args, got, want) -> np.ndarray:
+    """:func:`pose_error` with the extrapolated displacement t (pb − pa) in the scale: outside [0, 1]
+    positions are found as pa + t (pb − pa) plus the screw's bend, whose rounding grows like |t|."""
+    qa, pa, qb, pb, t = args
+    return pose_error(args, got, want, (t[:, None] * (pb - pa),))
 
 
 def same_up_to_sign(got: np.ndarray, want: np.ndarray) -> np.ndarray:
@@ -110,6 +187,14 @@ def axis_angle_error(args, got, want) -> np.ndarray:
     return np.maximum(axis_err, np.abs(np.asarray(angle, np.float64) - ref_angle))
 
 
+def rotvec_error(args, got, want) -> np.ndarray:
+    """Absolute; at 180° (w = 0) ±θu are the same rotation and either sign is right."""
+    got = np.asarray(got, np.float64)
+    err = np.abs(got - want).max(axis=-1)
+    half_turn = np.linalg.norm(want, axis=-1) > np.pi - 1e-5
+    return np.where(half_turn, np.minimum(err, np.abs(got + want).max(axis=-1)), err)
+
+
 def euler_error(seq: str) -> Callable:
     proper = seq[0].lower() == seq[2].lower()
 
@@ -120,8 +205,8 @@ def euler_error(seq: str) -> Callable:
         # ill-conditioned; what must agree there is the rotation the angles give.
         middle = want[:, 1]
         lock_distance = np.minimum(np.abs(middle), np.abs(np.pi - middle)) if proper else np.abs(np.pi / 2 - np.abs(middle))
-        rebuilt = qp.from_euler(seq, np.asarray(got, np.float64), backend="numpy")
-        q = qp.normalize(args[0], backend="numpy")
+        rebuilt = _api.from_euler(seq, np.asarray(got, np.float64), backend="numpy")
+        q = _api.normalize(args[0], backend="numpy")
         return np.where(lock_distance < 1e-3, same_up_to_sign(rebuilt, q), angle_err)
 
     return error
@@ -138,7 +223,7 @@ class Case:
     keep: Callable[[tuple], np.ndarray] | None = None  # rows valid once cast to the tested dtype
 
     def call(self, args: tuple, backend: str):
-        func = getattr(qp, self.op)
+        func = getattr(_api, self.op, None) or getattr(pose_api, self.op)
         if self.op == "from_euler":
             return func(self.seq, *args, backend=backend)
         if self.op == "to_euler":
@@ -178,6 +263,18 @@ CASES: dict[str, Case] = {
     "to_axis_angle": Case("to_axis_angle", _one(_quaternions), axis_angle_error),
     "nlerp": Case("nlerp", _pairs_and_times),
     "slerp": Case("slerp", _pairs_and_times),
+    "canonical": Case("canonical", _one(_quaternions), relative_error),
+    "to_rotvec": Case("to_rotvec", _one(_quaternions), rotvec_error),
+    "from_rotvec": Case("from_rotvec", _rotvecs),
+    "angle_between": Case("angle_between", lambda r, n: _pairs_and_times(r, n)[:2]),
+    "pose_multiply": Case("pose_multiply", _pose_pairs, pose_error),
+    "pose_inverse": Case("pose_inverse", _poses, pose_error),
+    "relative_pose": Case("relative_pose", _pose_pairs, pose_error),
+    "transform_points": Case("transform_points", lambda r, n: (*_poses(r, n), _positions(r, n + len(edges.quaternions()))),
+                             pose_error),
+    "to_dual_quaternion": Case("to_dual_quaternion", _poses, pose_error),
+    "from_dual_quaternion": Case("from_dual_quaternion", _dual_quaternions, pose_error),
+    "sclerp": Case("sclerp", _screws, sclerp_error),
 }
 for _seq in edges.euler_sequences():
     CASES[f"from_euler_{_seq}"] = Case(
@@ -187,7 +284,7 @@ for _seq in edges.euler_sequences():
     CASES[f"to_euler_{_seq}"] = Case(
         "to_euler",
         lambda r, n, s=_seq: (np.concatenate([_quaternions(r, n),
-                                              qp.from_euler(s, edges.euler_angles(s), backend="numpy")]),),
+                                              _api.from_euler(s, edges.euler_angles(s), backend="numpy")]),),
         euler_error(_seq), seq=_seq)
 
 

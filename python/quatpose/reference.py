@@ -697,8 +697,9 @@ def from_rotvec(device, rotvec, check=False):
     """The exp map: q = (sin(θ/2)/θ · v, cos(θ/2)) with θ = |v|, as (½ sinc(θ/2) v, cos(θ/2)) (no 0/0
     at v = 0).  Not canonicalized (θ > π gives w < 0, as SciPy).  Bad: a non-finite component."""
     v = _f64(rotvec)
-    m, u, bad = _scaled(v)
+    bad = ~_finite_rows(v)
     _report(bad, check)
+    m, u, _ = _scaled(v)  # (the zero vector, which _scaled calls bad, is the identity here)
     half = 0.5 * m * np.sqrt(np.sum(u * u, axis=1))
     q = np.concatenate([(0.5 * _sinc(half))[:, None] * v, np.cos(half)[:, None]], axis=1)
     return _out(_nan_rows(q, bad), rotvec.dtype)
@@ -838,17 +839,19 @@ def _screw_at(a, pa, b, pb, ra, u, h, pd, t):
 
     with k in its sinc form t sinc(th) / sinc(h): no division by zero, and θ -> 0 gives
     p_t -> t pd whatever u is (u = 0 at the identity).  Then T_a T_t = (â ⊗ q_t, R(â) p_t + pa),
-    exactly (â, pa) at t = 0, and (b̂', pb) is returned exactly at t = 1.
+    evaluated as pa + t (pb − pa) + R(â) ((k cos β − t) p⊥ + k sin β (u × p⊥)) (since t pd =
+    t (d u + p⊥) and R(â) pd = pb − pa): the straight line, exact for pure translations, plus the
+    bend of the screw.  Exactly (â, pa) at t = 0, and (b̂', pb) is returned exactly at t = 1.
     """
     k = t * _sinc(t * h) / _sinc(h)
     beta = (t - 1.0) * h
-    along = np.sum(u * pd, axis=-1)
-    perp = pd - along[..., None] * u
-    pt = (t * along)[..., None] * u + k[..., None] * (np.cos(beta)[..., None] * perp
-                                                      + np.sin(beta)[..., None] * np.cross(u, perp))
+    perp = pd - np.sum(u * pd, axis=-1)[..., None] * u
+    # R(â) p_t + pa = pa + t (pb − pa) + R(â) (p_t − t pd): the straight line plus the screw's bend,
+    # which is small (and so its rounding) for small rotations and vanishes for pure translations
+    bend = (k * np.cos(beta) - t)[..., None] * perp + (k * np.sin(beta))[..., None] * np.cross(u, perp)
     qt = np.concatenate([(k * np.sin(h))[..., None] * u, np.cos(t * h)[..., None]], axis=-1)
     q = _hamilton(a, qt)
-    p = _turn(ra, pt) + pa
+    p = pa + t[..., None] * (pb - pa) + _turn(ra, bend)
     end = (t == 1.0)[..., None]
     return np.where(end, b, q), np.where(end, pb, p)
 

@@ -305,8 +305,8 @@ def _elementwise(device, dtype, n, widest, body, check, empty_shapes):
     return [_concat(parts) for parts in zip(*results)]
 
 
-#: Kernel bodies (in quatpose.kernels.drjit_kernels) whose name is not the op's.
-_BODY_NAMES = {"multiply": "multiply_rounded", "normalize": "normalize_robust"}
+#: Kernel bodies (in quatpose.kernels.drjit_kernels) whose name is not the op's (a grid op: its pairwise body).
+_BODY_NAMES = {"multiply": "multiply_rounded", "normalize": "normalize_robust", "sclerp_grid": "sclerp"}
 
 
 def _run(device, op: Op, args: tuple, check: bool | None):
@@ -318,6 +318,8 @@ def _run(device, op: Op, args: tuple, check: bool | None):
     ``check`` (True/False; None: the op has no bad elements) those and the bad mask.
     """
     body = getattr(_kernels(), _BODY_NAMES.get(op.name, op.name))
+    if op.grid:
+        return _run_grid(device, op, body, args, check)
     arrays = [a for a, arg in zip(args, op.args) if arg.is_array]
     options = {arg.name: a for a, arg in zip(args, op.args) if not arg.is_array}
     shapes = [tuple(shape) for shape in op.outputs]
@@ -339,6 +341,33 @@ def _run(device, op: Op, args: tuple, check: bool | None):
     x = arrays[0]
     outs = _elementwise(device, x.dtype, len(x), op.widest, launch, bool(check), [(0, *shape) for shape in shapes])
     return outs[0] if len(outs) == 1 else tuple(outs)
+
+
+def _run_grid(device, op: Op, body, args: tuple, check: bool):
+    """A grid op through its pairwise body: one lane per output (pair, time), the pair's rows gathered by
+    lane (``kernels.grid_indices``), the shared times by their index; the reported bad index is the pair's."""
+    K = _kernels()
+    batched = [a for a, arg in zip(args, op.args) if arg.is_array and not arg.shared]
+    (times,) = [a for a, arg in zip(args, op.args) if arg.shared]
+    n, m = len(batched[0]), len(times)
+    dtype = batched[0].dtype
+    if n == 0 or m == 0:
+        return tuple(np.empty((n, m, *shape), dtype) for shape in op.outputs)
+    rows = max(1, _MAX_ENTRIES // (op.widest * m))
+    results = []
+    with dr.scoped_set_flag(dr.JitFlag.FastMath, False):
+        for lo in range(0, n, rows):
+            hi = min(n, lo + rows)
+            L = _Launch(device, dtype, (hi - lo) * m, check)
+            pair, time = K.grid_indices(L.idx, m)
+            comps = [L.load(a[lo:hi], math.prod(a.shape[1:]), pair) for a in batched]
+            outs, bad = body(*comps, dr.gather(L.F, L.array(times), time))
+            L.report(bad, index=pair)
+            for out, shape in zip(outs, op.outputs):
+                L.output_checked(out, bad, (hi - lo, m, *shape))
+            results.append(L.finish(offset=lo))
+    parts = results[0] if len(results) == 1 else [_concat(p) for p in zip(*results)]
+    return tuple(parts)
 
 
 # from_matrix (its bad mask and its NaN mask differ) and the slerp grid (its own lanes) are written out.

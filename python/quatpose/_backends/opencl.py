@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import contextlib
 import importlib.resources
+import math
 import os
 import re
 import tempfile
@@ -496,17 +497,20 @@ def _empty(like, shape: tuple[int, ...]):
 
 
 def _run(device, op: Op, args: tuple, check: bool | None):
-    """The generic launch of the function table: kernel ``qp_<op>(n, *scalars, *inputs, *outputs[, bad, check])``."""
+    """The generic launch of the function table: kernel ``qp_<op>(n, *scalars, *inputs, *outputs[, bad, check])``,
+    for a grid op ``qp_<op>(n, m, *inputs, *outputs, bad, check)`` over the n·m outputs (m: the shared times)."""
     arrays = [a for a, arg in zip(args, op.args) if arg.is_array]
     options = {arg.name: a for a, arg in zip(args, op.args) if not arg.is_array}
     x = arrays[0]
-    outs = [_empty(x, (len(x), *shape)) for shape in op.outputs]
-    if len(x):
+    rows = (len(x), len(arrays[-1])) if op.grid else (len(x),)
+    outs = [_empty(x, (*rows, *shape)) for shape in op.outputs]
+    if math.prod(rows):
         scalars = [np.int32(v) for v in kernel_scalars(op, options)]
         # pairwise slerp is the one kernel that runs several vector blocks per work-item (host-set -D option)
         blocks = _blocks(device.vector_width(x.dtype)).slerp if op.name == "slerp" else 1
-        _launch(device, "qp_" + op.name, x.dtype, [_n(x), *scalars, *(_In(a) for a in arrays), *(_Out(o) for o in outs)],
-                work=len(x), check=check, blocks=blocks)
+        head = [np.int64(r) for r in rows]
+        _launch(device, "qp_" + op.name, x.dtype, [*head, *scalars, *(_In(a) for a in arrays), *(_Out(o) for o in outs)],
+                work=math.prod(rows), check=check, blocks=blocks)
     return outs[0] if len(outs) == 1 else tuple(outs)
 
 
