@@ -822,6 +822,20 @@ def _calls(dtype):
         "nlerp": (lambda a, b, s: ref.nlerp(None, a, b, s, True), (c(q), c(p), c(t))),
         "slerp": (lambda a, b, s: ref.slerp(None, a, b, s, True), (c(q), c(p), c(t))),
         "slerp_grid": (lambda a, b, s: ref.slerp_grid(None, a, b, s, True), (c(q[:8]), c(p[:8]), c(t[:5]))),
+        "canonical": (lambda a: ref.canonical(None, a), (c(q),)),
+        "to_rotvec": (lambda a: ref.to_rotvec(None, a, True), (c(q),)),
+        "from_rotvec": (lambda a: ref.from_rotvec(None, a, True), (c(v),)),
+        "angle_between": (lambda a, b: ref.angle_between(None, a, b, True), (c(q), c(p))),
+        "pose_multiply": (lambda *x: ref.pose_multiply(None, *x, True), (c(q), c(v), c(p), c(v[::-1]))),
+        "pose_inverse": (lambda *x: ref.pose_inverse(None, *x, True), (c(q), c(v))),
+        "relative_pose": (lambda *x: ref.relative_pose(None, *x, True), (c(q), c(v), c(p), c(v[::-1]))),
+        "transform_points": (lambda *x: ref.transform_points(None, *x, True), (c(q), c(v), c(v[::-1]))),
+        "to_dual_quaternion": (lambda *x: ref.to_dual_quaternion(None, *x, True), (c(q), c(v))),
+        "from_dual_quaternion": (lambda x: ref.from_dual_quaternion(None, x, True),
+                                 (c(np.concatenate([q, p], axis=1)),)),
+        "sclerp": (lambda *x: ref.sclerp(None, *x, True), (c(q), c(v), c(p), c(v[::-1]), c(t))),
+        "sclerp_grid": (lambda *x: ref.sclerp_grid(None, *x, True),
+                        (c(q[:8]), c(v[:8]), c(p[:8]), c(v[8:16]), c(t[:5]))),
     }
 
 
@@ -845,12 +859,15 @@ def test_float32_in_float32_out_computed_in_float64(op):
 @pytest.mark.parametrize("op", _table.OPS)
 def test_empty_batch(op):
     f, args = _calls(np.float64)[op]
+    grid = ops.OPS[op].grid  # a grid's last argument, the times, is not batched
     full = f(*args)
-    empty = f(*(a[:0] if not (op == "slerp_grid" and i == 2) else a for i, a in enumerate(args)))
+    empty = f(*(a if grid and i == len(args) - 1 else a[:0] for i, a in enumerate(args)))
     for o, e in zip(full if isinstance(full, tuple) else (full,), empty if isinstance(empty, tuple) else (empty,)):
         assert e.shape == (0,) + o.shape[1:] and e.dtype == o.dtype
-    if op == "slerp_grid":
-        assert f(args[0], args[1], args[2][:0]).shape == (len(args[0]), 0, 4)
+    if grid:
+        no_times = f(*args[:-1], args[-1][:0])
+        for o, e in zip(full if isinstance(full, tuple) else (full,), no_times if isinstance(no_times, tuple) else (no_times,)):
+            assert e.shape == (len(args[0]), 0) + o.shape[2:]
 
 
 @pytest.mark.parametrize("op", _table.OPS)

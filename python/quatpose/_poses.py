@@ -210,6 +210,7 @@ def _batch_axes(name: str, axis: Any, ndim: int) -> tuple[int, ...]:
     return tuple(sorted(out))
 
 
+@_with_conventions
 def mean(q: Any, weights: Any = None, *, axis: Any = None, backend: str = "auto", check: bool = True) -> np.ndarray:
     """The weighted mean rotation of ``q`` (..., 4) over the batch axes ``axis`` (default: all).
 
@@ -259,6 +260,7 @@ def mean(q: Any, weights: Any = None, *, axis: Any = None, backend: str = "auto"
     return best.astype(dtype)
 
 
+@_with_conventions
 def unflip(q: Any, *, axis: int = -1) -> np.ndarray:
     """``q`` (..., 4) with signs flipped so that neighbours along the batch axis ``axis`` have
     ``q_k · q_{k−1} >= 0`` (sign continuity; the first element keeps its sign).

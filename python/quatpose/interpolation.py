@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from . import _api
+from . import _poses
 from . import _validation as v
 from ._backends import _pool
 
@@ -253,11 +254,16 @@ def interpolate(q0: Any, q1: Any, steps: int | None = None, *, t: Any = None, p0
     t : instead of ``steps``, any 1-D array of times (0 is G, 1 is H; other
         values extrapolate).  Exactly one of ``steps`` and ``t`` is required.
     p0, p1 : optional positions (N, 3) or (3,), both or neither; they
-        interpolate linearly, ``(1 − t) p0 + t p1`` (exact at both ends).
+        interpolate linearly, ``(1 − t) p0 + t p1`` (exact at both ends),
+        except with ``method="screw"``.
     method :
         ``"slerp"`` (default) — constant angular speed along the shortest
         geodesic; runs as one grid kernel (:func:`quatpose.slerp` on the
         (N, 1, 4) × (M,) grid).
+        ``"screw"`` — the pose moves along the constant-velocity screw motion
+        from (q0, p0) to (q1, p1) (:func:`quatpose.sclerp` on the grid): the
+        rotations are slerp's, the positions follow the screw instead of the
+        straight line (without positions: slerp).
         ``"nlerp"`` — ``normalize((1 − t) q0 + t q1)``: the same path, not at
         constant speed (fastest in the middle).
         ``"frame-lerp"`` — the lecture's first failed idea: each axis vector is
@@ -274,7 +280,7 @@ def interpolate(q0: Any, q1: Any, steps: int | None = None, *, t: Any = None, p0
 
     The dtype follows the input (float32 stays float32); ``Poses.t`` is in that dtype.
     """
-    method = _method("method", method, METHODS)
+    method = _method("method", method, METHODS + ("screw",))
     times = _steps_or_times(steps, t)
     if (p0 is None) != (p1 is None):
         raise ValueError("Pass both `p0` and `p1` (positions of G and H, shape (N, 3)) or neither.")
@@ -309,8 +315,12 @@ def interpolate(q0: Any, q1: Any, steps: int | None = None, *, t: Any = None, p0
             _check_quaternions([("q0", qa), ("q1", qb)], (n,))
 
     out_frames = None
-    if method == "slerp":
+    screw_p = None
+    if method == "slerp" or (method == "screw" and p0 is None):
         q = _api.slerp(qa[:, None, :], qb[:, None, :], tt, backend=backend, check=check)
+    elif method == "screw":
+        q, screw_p = _poses.sclerp(qa[:, None, :], arrays["p0"][:, None, :], qb[:, None, :], arrays["p1"][:, None, :],
+                                   tt, backend=backend, check=check)
     elif method == "nlerp":
         q = _api.nlerp(qa[:, None, :], qb[:, None, :], tt, backend=backend, check=check)
     elif method == "frame-lerp":
@@ -328,8 +338,8 @@ def interpolate(q0: Any, q1: Any, steps: int | None = None, *, t: Any = None, p0
         angles = (1 - w) * e0[:, None] + w * e1[:, None]
         q = _api.from_euler(seq, angles, backend=backend, check=check)
         q = _sign_continuous(q)
-    p = None
-    if p0 is not None:
+    p = screw_p
+    if p0 is not None and screw_p is None:
         # (1 − t) p0 + t p1 for every pair and time as one batched (M, 2) @ (2, 3) product:
         # ~7× faster than broadcasting over a trailing axis of 3, and still exact at t = 0 and 1.
         # The result is written into recycled memory (as the kernels' results are): a fresh
