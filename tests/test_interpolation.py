@@ -147,7 +147,7 @@ def test_every_method_on_every_backend_matches_numpy(method, target):
     got = interpolate(q0, q1, 11, p0=p0, p1=p1, method=method, backend=name)
     ref = interpolate(q0, q1, 11, p0=p0, p1=p1, method=method, backend="numpy")
     assert got.q.shape == (6, 11, 4) and got.p.shape == (6, 11, 3)
-    assert got.q.dtype == dtype and got.p.dtype == dtype and got.t.dtype == dtype
+    assert got.q.dtype == dtype and got.p.dtype == dtype and got.t.dtype == np.float64
     tol = TOL[dtype] * (10 if method == "frame-lerp" else 1)  # an SVD in between
     assert np.max(angle(got.q, ref.q)) <= 4 * tol
     np.testing.assert_allclose(np.linalg.norm(got.q.astype(np.float64), axis=-1), 1, atol=4 * tol)
@@ -193,14 +193,32 @@ def test_frame_lerp_returns_raw_frames_and_nearest_rotation():
 
 @pytest.mark.parametrize("seq", ["xyz", "ZYX", "zxz"])
 def test_euler_lerp_matches_scipy(seq):
-    q0 = quatpose.random((5,), seed=11)
-    q1 = quatpose.random((5,), seed=12)
+    """Each of SciPy's angles moves by its difference wrapped into [-π, π]: the shorter way round."""
+    q0 = quatpose.random((40,), seed=11)
+    q1 = quatpose.random((40,), seed=12)
     poses = interpolate(q0, q1, 7, method="euler-lerp", seq=seq, backend="numpy")
     e0 = Rotation.from_quat(q0).as_euler(seq)
-    e1 = Rotation.from_quat(q1).as_euler(seq)
+    step = np.angle(np.exp(1j * (Rotation.from_quat(q1).as_euler(seq) - e0)))
+    assert (np.abs(step) > np.pi / 2).any()  # pairs whose angles wrap are among them
     t = poses.t[None, :, None]
-    ref = Rotation.from_euler(seq, ((1 - t) * e0[:, None] + t * e1[:, None]).reshape(-1, 3)).as_matrix()
+    ref = Rotation.from_euler(seq, (e0[:, None] + t * step[:, None]).reshape(-1, 3)).as_matrix()
     np.testing.assert_allclose(matrices(poses.q), ref, atol=1e-9)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_euler_lerp_across_the_180_degree_wrap_takes_the_small_step(dtype):
+    """A heading from 179° to -179° turns by 2°, not by 358° the other way (which read as 168° off the
+    geodesic on 30 Hz camera data); what is left off the geodesic is the method's own, small here."""
+    g = quatpose.from_euler("xyz", np.deg2rad([10.0, 20.0, 179.0])).astype(dtype)
+    h = quatpose.from_euler("xyz", np.deg2rad([12.0, 21.0, -179.0])).astype(dtype)
+    poses = interpolate(g, h, 9, method="euler-lerp", backend="numpy")
+    assert poses.q.dtype == dtype
+    angles = np.rad2deg(quatpose.to_euler(poses.q[0].astype(np.float64), "xyz"))
+    np.testing.assert_allclose(angles[:, :2], np.linspace([10.0, 20.0], [12.0, 21.0], 9), atol=1e-4)
+    np.testing.assert_allclose(np.remainder(angles[:, 2], 360.0), np.linspace(179.0, 181.0, 9), atol=1e-4)
+    assert 1e-3 < np.rad2deg(geodesic_deviation(poses, g, h)[0]) < 0.05
+    slerp = interpolate(g, h, 9, backend="numpy")
+    assert geodesic_deviation(slerp, g, h)[0] < TOL[np.dtype(dtype)]
 
 
 def test_positions_interpolate_linearly_with_exact_ends():
@@ -355,6 +373,20 @@ def test_metrics_on_known_sequences():
     sheared = np.eye(3).copy()
     sheared[0, 1] = 0.1
     np.testing.assert_allclose(orthonormality_error(np.stack([np.eye(3), sheared])), [0, 0.1], atol=1e-16)
+
+
+@pytest.mark.parametrize("arc", [1e-2, 1e-4, 1e-6])
+def test_geodesic_deviation_is_exact_on_short_arcs(arc):
+    """Camera frames at 30 Hz are ~1e-3 rad apart: slerp's samples are on the arc to rounding (they read
+    ~1e-9 rad off at 1e-6), and a sample 1e-9 rad off it (about x, the arc is about z) reads 1e-9."""
+    r = quatpose.random((20,), seed=5)  # the arcs start anywhere: the metric must not rely on zeros
+    q0 = r
+    q1 = quatpose.multiply(r, quatpose.from_axis_angle([0, 0, 1], arc))
+    on = interpolate(q0, q1, 9, backend="numpy")
+    assert geodesic_deviation(on, q0, q1).max() < 1e-14
+    halfway = quatpose.multiply(r, quatpose.from_axis_angle([0, 0, 1], arc / 2))
+    off = quatpose.multiply(halfway, quatpose.from_axis_angle([1, 0, 0], 1e-9))
+    np.testing.assert_allclose(geodesic_deviation(off[:, None], q0, q1), 1e-9, rtol=1e-6)
 
 
 # --------------------------------------------------------------------------- trajectories
@@ -581,3 +613,46 @@ def test_trajectory_on_every_backend(method, target):
     wscale = max(1.0, np.abs(ref.angular_velocity(s)).max())
     np.testing.assert_allclose(got.angular_velocity(s), ref.angular_velocity(s), atol=1e3 * TOL[dtype] * wscale)
     np.testing.assert_allclose(out.p, ref(s).p, atol=10 * TOL[dtype])
+
+
+def test_trajectory_keeps_absolute_timestamps_in_float64():
+    """TUM-style times (seconds since 1970) with float32 keyframes: float32 would keep 80 distinct sample times
+    of 20,000 (its spacing there is 128 s); times and u are float64, only u is cast for the kernels."""
+    k = 200
+    times = 1305031040.10 + 0.03 * np.arange(k) + np.random.default_rng(1).uniform(0, 0.005, k)
+    q = quatpose.random(k, np.float32, seed=2)
+    p = np.random.default_rng(3).normal(size=(k, 3)).astype(np.float32)
+    clock = np.linspace(times[0], times[-1], 20_000)
+    got = Trajectory(times, q, p, method="squad", positions="catmull-rom", backend="numpy")(clock)
+    assert got.t.dtype == np.float64 and got.q.dtype == np.float32 and got.p.dtype == np.float32
+    np.testing.assert_array_equal(got.t, clock)
+    ref = Trajectory(times - times[0], q.astype(np.float64), p.astype(np.float64), method="squad",
+                     positions="catmull-rom", backend="numpy")(clock - times[0])
+    assert np.max(angle(got.q, ref.q)) <= 8 * TOL[np.dtype(np.float32)]
+    np.testing.assert_allclose(got.p, ref.p, atol=1e-5)
+    two = interpolate(q[:2], q[2:4], t=np.array([0.1, 0.7], np.float32), backend="numpy")
+    assert two.t.dtype == np.float64 and two.q.dtype == np.float32
+
+
+def test_messages_show_plain_numbers():
+    """The index and the values, as a user writes them: never NumPy 2's ``np.float64(...)``."""
+    times = 1305031040.10 + 0.03 * np.arange(100)
+    q = quatpose.random(100, seed=4)
+    dup = times.copy()
+    dup[78] = dup[77]
+    with pytest.raises(ValueError) as info:
+        Trajectory(dup, q)
+    assert str(info.value) == (f"`times` must be strictly increasing per trajectory, but times[78] = "
+                               f"{float(dup[78])!r} <= times[77] = {float(dup[77])!r}.")
+    with pytest.raises(ValueError, match=r"times\[1, 78\] = 1305031042\.\d+ <= times\[1, 77\] = .* \(trajectory 1\)\.$"):
+        Trajectory(np.stack([times, dup]), np.stack([q, q]))
+    nan = times.copy()
+    nan[77] = np.nan
+    with pytest.raises(ValueError, match=r"^`times` is non-finite \(NaN or inf\) at index 77: nan\.$"):
+        Trajectory(nan, q)
+    with pytest.raises(ValueError, match=r"^`t` is non-finite \(NaN or inf\) at index 1: inf\.$"):
+        interpolate(q[:2], q[2:4], t=np.array([0.5, np.inf], np.float32))
+    with pytest.raises(TypeError, match=r"got float64 2\.5\.$"):
+        interpolate(q[:2], q[2:4], np.float64(2.5))
+    with pytest.raises(ValueError, match=r"^Unknown `method` 'cubic'; expected"):
+        interpolate(q[:2], q[2:4], 3, method=np.str_("cubic"))

@@ -49,7 +49,9 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from quatpose import _backends as registry
+from quatpose import io as qio
 from quatpose._backends._host import cpu_name
+from quatpose.io import InputError
 
 SCHEMA = "quatpose-bench/1"
 
@@ -177,8 +179,13 @@ def _names(allowed: Sequence[str], aliases: dict[str, str] | None = None):
     return parse
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """The harness's options (shared by ``quatpose bench`` and bench/run_bench.py)."""
+def add_arguments(parser: argparse.ArgumentParser, default_out: Path | None = None) -> argparse.ArgumentParser:
+    """The harness's options (shared by ``quatpose bench`` and bench/run_bench.py).
+
+    ``default_out`` is the results folder without ``--out``: None for the current
+    folder (``quatpose bench``); bench/run_bench.py passes the checkout's
+    bench/results, the one place that writes into the checkout by default.
+    """
     parser.add_argument("--sizes", type=_sizes, default=None, metavar="LIST",
                         help="comma-separated element counts, e.g. 1e3,1e6,8M (default "
                              f"{','.join(f'{s:.0e}'.replace('e+0', 'e') for s in DEFAULT_SIZES)}; per-call overhead is measured "
@@ -203,27 +210,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--grid-m", type=int, default=None, metavar="M",
                         help=f"times per pair of the grid ops (default {GRID_M}): N = size / M pairs")
     parser.add_argument("--target-size", type=_size, default=None, metavar="N",
-                        help=f"size of the target table (default {TARGET_SIZE:,}, else the largest run)")
+                        help=f"size of the target table (default {TARGET_SIZE:,}, else the largest run); the "
+                             f"targets are defined at {TARGET_SIZE:,}, so only there do they get a verdict")
     parser.add_argument("--max-call-s", type=float, default=1.0, metavar="S",
                         help="skip a measurement whose single call is predicted (from the previous size) to take "
                              "longer than S seconds (default 1.0; the NumPy reference and SciPy at large sizes)")
-    parser.add_argument("--out", default=None, metavar="DIR", help="results folder (default bench/results/)")
+    parser.add_argument("--out", default=default_out, metavar="DIR",
+                        help=f"results folder, created if missing (default {default_out or 'the current folder'})")
     parser.add_argument("--name", default=None, metavar="NAME",
                         help="file name stem (default: cpu-<CPU>-<cores>c, or gpu-<GPU>)")
+    parser.add_argument("--force", action="store_true", help="overwrite result files that exist")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     return parser
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(default_out: Path | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="run_bench.py", description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter,
                                      epilog="Method and how to read the results: bench/README.md")
-    return add_arguments(parser)
+    return add_arguments(parser, default_out)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    return run(args)
+def main(argv: Sequence[str] | None = None, default_out: Path | None = None) -> int:
+    """The harness as a script: exit status 0, or 2 with one line on stderr for bad options or outputs."""
+    parser = build_parser(default_out)
+    args = parser.parse_args(argv)
+    try:
+        return run(args)
+    except ValueError as exc:  # InputError (an output that exists, ...) or a bad option value
+        sys.stderr.write(f"{parser.prog}: error: {exc}\n")
+        return 2
 
 
 # ------------------------------------------------------------------------------------ config
@@ -244,6 +260,7 @@ class Config:
     max_call_s: float
     out: Path
     name: str | None
+    force: bool
     quiet: bool
     tiny: bool
     sample_s: float = 0.005  # a timed sample lasts at least this long (many calls when they are short)
@@ -255,8 +272,6 @@ def make_config(args: argparse.Namespace) -> Config:
     gpu = bool(args.gpu)
     tiny = bool(args.tiny)
     sizes = args.sizes or ([1_000] if tiny else list(DEFAULT_GPU_SIZES if gpu else DEFAULT_SIZES))
-    root = repo_root()
-    out = Path(args.out) if args.out else ((root / "bench" / "results") if root else Path("bench-results"))
     cfg = Config(
         sizes=sorted(set(sizes)),
         ops=args.ops or list(OPS),
@@ -269,8 +284,9 @@ def make_config(args: argparse.Namespace) -> Config:
         grid_m=args.grid_m or (8 if tiny else GRID_M),
         target_size=args.target_size or TARGET_SIZE,
         max_call_s=args.max_call_s,
-        out=out,
+        out=Path(args.out) if args.out else Path.cwd(),
         name=args.name,
+        force=bool(args.force),
         quiet=bool(args.quiet),
         tiny=tiny,
     )
@@ -360,7 +376,18 @@ def _git(root: Path | None) -> dict:
         return {}
 
 
-def machine_info() -> dict:
+def _gpus() -> list[str]:
+    """The NVIDIA GPUs as ``nvidia-smi`` lists them (name, memory, driver, max memory clock, PCIe link), or []."""
+    fields = "name,memory.total,driver_version,clocks.max.memory,pcie.link.gen.max,pcie.link.width.max"
+    try:
+        out = subprocess.run(["nvidia-smi", f"--query-gpu={fields}", "--format=csv,noheader"], capture_output=True,
+                             text=True, timeout=30).stdout
+    except (OSError, subprocess.SubprocessError):
+        return []
+    return [line.strip() for line in out.splitlines() if line.strip()]
+
+
+def machine_info(gpu: bool = False) -> dict:
     info = {
         "hostname": socket.gethostname(),
         "platform": platform.platform(),
@@ -371,6 +398,8 @@ def machine_info() -> dict:
         "memory_available_gib": round(_available_memory() / 2**30, 1),
     }
     info.update(_cache_sizes())
+    if gpu:
+        info["gpus"] = _gpus()
     return info
 
 
@@ -786,16 +815,17 @@ class Harness:
                 info["reason"] = "; ".join(f"{d}: {s}" for d, s in info["dtypes"].items())
             self.backends[base] = info
             self.log(f"backend {base} ({spec}): " + (info.get("device", "") if ok else info["reason"]))
-        if self.cfg.peers:
-            for lib, mod in (("scipy", "scipy.spatial.transform"), ("numpy-quaternion", "quaternion")):
-                try:
-                    importlib.import_module(mod)
-                    self.peer_libs[lib] = "ok"
-                except Exception as exc:  # noqa: BLE001
-                    self.peer_libs[lib] = f"skipped: {_reason(exc)} (pip install 'quatpose[bench]')"
-                    self.log(f"peer {lib}: {self.peer_libs[lib]}")
-            if "drjit" in self.adapters:
-                self.probe_drjit_peers()
+
+    def open_peers(self) -> None:
+        for lib, mod in (("scipy", "scipy.spatial.transform"), ("numpy-quaternion", "quaternion")):
+            try:
+                importlib.import_module(mod)
+                self.peer_libs[lib] = "ok"
+            except Exception as exc:  # noqa: BLE001
+                self.peer_libs[lib] = f"skipped: {_reason(exc)} (pip install 'quatpose[bench]')"
+                self.log(f"peer {lib}: {self.peer_libs[lib]}")
+        if "drjit" in self.adapters:
+            self.probe_drjit_peers()
 
     def probe_drjit_peers(self) -> None:
         """Run each Dr.Jit builtin peer on a few elements in a subprocess first: some abort the process."""
@@ -983,6 +1013,13 @@ class Harness:
         started = _dt.datetime.now(_dt.timezone.utc)
         load_before = os.getloadavg() if hasattr(os, "getloadavg") else None
         self.open_backends()
+        machine = machine_info(cfg.gpu)
+        mode = "gpu" if cfg.gpu else "cpu"
+        # the GPU's default name needs the opened devices; checked before anything is measured
+        name = cfg.name or default_name({"mode": mode, "machine": machine, "backends": self.backends})
+        output_paths(cfg, name)
+        if cfg.peers:
+            self.open_peers()
         interrupted = False
         plan = [(s, True) for s in OVERHEAD_SIZES] + [(s, False) for s in cfg.sizes]
         try:
@@ -1004,12 +1041,12 @@ class Harness:
         root = repo_root()
         result = {
             "schema": SCHEMA,
-            "name": "",
+            "name": name,
             "date": started.isoformat(timespec="seconds"),
             "elapsed_s": round(elapsed, 1),
             "interrupted": interrupted,
-            "mode": "gpu" if cfg.gpu else "cpu",
-            "machine": machine_info(),
+            "mode": mode,
+            "machine": machine,
             "load_avg_before": load_before,
             "load_avg_after": os.getloadavg() if hasattr(os, "getloadavg") else None,
             "versions": versions(),
@@ -1093,7 +1130,12 @@ def _rate(rec: dict | None) -> float | None:
 
 
 def targets(result: dict) -> list[dict]:
-    """The issue's target table, filled in from this run (float32, target size)."""
+    """The issue's target table, filled in from this run (float32, target size).
+
+    Each row's ``verdict`` is "pass" or "fail" only at N = TARGET_SIZE, where the
+    targets are defined; at another size the values are shown with the verdict
+    "not evaluated at this size" (``pass`` None), and "not measured" without a value.
+    """
     recs = result["records"]
     size = _target_size(result)
     gpu = result["mode"] == "gpu"
@@ -1101,6 +1143,7 @@ def targets(result: dict) -> list[dict]:
     if size is None:
         return rows
     dtype = "float32"
+    evaluated = size == TARGET_SIZE
 
     def one(op, runner, role="backend", kind="e2e", sz=size):
         found = [r for r in _find(recs, op=op, runner=runner, role=role, kind=kind, size=sz, dtype=dtype)
@@ -1108,8 +1151,14 @@ def targets(result: dict) -> list[dict]:
         return found[0] if found else None
 
     def row(what, target, measured, ok, detail, kernel=None):
+        if measured is None:
+            ok, verdict = None, "not measured"
+        elif not evaluated:
+            ok, verdict = None, "not evaluated at this size"
+        else:
+            verdict = "pass" if ok else "fail"
         rows.append({"what": what, "target": target, "measured": measured, "kernel_only": kernel,
-                     "pass": ok, "detail": detail})
+                     "pass": ok, "verdict": verdict, "detail": detail})
 
     def frac_row(what, target, recs_e2e, recs_k, threshold):
         e = [r for r in recs_e2e if r and r.get("fraction") is not None]
@@ -1151,8 +1200,9 @@ def targets(result: dict) -> list[dict]:
         else:
             row("slerp pairwise, Warp CPU (one thread)", f"≥ {T_WARP_VS_BUILTIN:g}× wp.quat_slerp", None, None,
                 "not measured")
+    grid_kernel = [one("slerp_grid", b, kind="kernel") for b in present]
     frac_row("slerp grid N×M" + (f" (M = {result['config']['grid_m']})"), f"≥ {T_GRID} of the write roofline",
-             [one("slerp_grid", b) for b in present], [one("slerp_grid", b, kind="kernel") for b in present], T_GRID)
+             grid_kernel if gpu else [one("slerp_grid", b) for b in present], grid_kernel, T_GRID)
     # against SciPy: its largest measured size (it is capped), each kernel backend at the target size
     sc = sorted([r for r in _find(recs, op="slerp", runner="scipy", role="peer", dtype=dtype)
                  if r.get("median_s") and not r.get("overhead")], key=lambda r: r["size"])
@@ -1170,8 +1220,16 @@ def targets(result: dict) -> list[dict]:
     else:
         row("every backend against SciPy (slerp)", f"≥ {T_SCIPY:g}×", None, None, "not measured")
     for r in rows:
-        r["note"] = note
+        r["note"], r["size"] = note, size
     return rows
+
+
+def _targets_heading(result: dict) -> str:
+    """What the target table is of, and whether it has verdicts."""
+    first = result["targets"][0]
+    if first["size"] == TARGET_SIZE:
+        return first["note"]
+    return f"{first['note']}; the targets are defined at N = {TARGET_SIZE:,}, so no verdict at this size"
 
 
 # ------------------------------------------------------------------------------------ output
@@ -1201,6 +1259,8 @@ def markdown(result: dict) -> str:
         f"- machine: {mach.get('cpu')}, {mach.get('cores')} cores, {mach.get('memory_gib')} GiB"
         + (f", L2 {mach['L2 cache']}, L3 {mach['L3 cache']}" if "L3 cache" in mach else "")
         + (f", {mach['Hypervisor vendor']} VM" if "Hypervisor vendor" in mach else ""),
+        *([f"- GPUs (nvidia-smi: name, memory, driver, max memory clock, PCIe gen, width): {'; '.join(mach['gpus'])}"]
+          if mach.get("gpus") else []),
         f"- load average before / after: {_load(result.get('load_avg_before'))} / {_load(result.get('load_avg_after'))}",
         "- versions: " + ", ".join(f"{k} {val}" for k, val in v.items() if isinstance(val, str) and val),
         f"- git: {git.get('describe', '?')}" + (" (uncommitted changes)" if git.get("dirty") or git.get("untracked") else ""),
@@ -1214,13 +1274,13 @@ def markdown(result: dict) -> str:
         "",
     ]
     if result["targets"]:
-        lines += [f"## Targets ({result['targets'][0]['note']})", "",
-                  "| what | target | measured (e2e) | kernel-only | pass | detail |", "|---|---|---|---|---|---|"]
+        lines += [f"## Targets ({_targets_heading(result)})", "",
+                  "| what | target | measured (e2e) | kernel-only | verdict | detail |", "|---|---|---|---|---|---|"]
         for t in result["targets"]:
             unit = "×" if "×" in t["target"] else ""
             def f(x):
                 return "–" if x is None else (f"{x:.0f}{unit}" if unit and x >= 10 else f"{x:.2f}{unit}")
-            ok = "–" if t["pass"] is None else ("**pass**" if t["pass"] else "**fail**")
+            ok = f"**{t['verdict']}**" if t["pass"] is not None else t["verdict"]
             lines.append(f"| {t['what']} | {t['target']} | {f(t['measured'])} | {f(t['kernel_only'])} | {ok} | {t['detail']} |")
         lines.append("")
     backends = [b for b in result["backends"]]
@@ -1364,7 +1424,7 @@ PEER_STYLE = {
 }
 
 
-def plot(result: dict, path: Path, dtype: str) -> bool:
+def plot(result: dict, path: Path, dtype: str, force: bool) -> bool:
     """Throughput against size per op (backends e2e and kernel, peers, roofline), plus the fractions at the
     target size; sizes below 10^3 (per-call overhead) are in the Markdown table instead."""
     try:
@@ -1436,7 +1496,7 @@ def plot(result: dict, path: Path, dtype: str) -> bool:
             else:
                 ax.bar(xs, vals, width * 0.45, color=COLORS.get(b), alpha=alpha)
     ax.axhline(T_BEST, color="black", ls="--", lw=1)
-    ax.text(len(ops) - 0.5, T_BEST, f"{T_BEST} target ", ha="right", va="bottom", fontsize=7)
+    ax.text(len(ops) - 0.5, T_BEST, f"{T_BEST} target (at N = {TARGET_SIZE:,}) ", ha="right", va="bottom", fontsize=7)
     ax.set_xticks(range(len(ops)))
     ax.set_xticklabels([TITLES[op].replace(" pairwise", "").replace(" + positions", "+p").replace(" N×M", "")
                         for op in ops], rotation=35, ha="right", fontsize=7)
@@ -1448,12 +1508,16 @@ def plot(result: dict, path: Path, dtype: str) -> bool:
         extra.axis("off")
     fig.legend(list(handles.values()), list(handles.keys()), loc="lower center", ncol=5, fontsize=8, frameon=False)
     m = result["machine"]
-    fig.suptitle(f"quatpose {dtype}: throughput against size — {m.get('cpu')}, {m.get('cores')} cores "
+    where = "; ".join(g.split(",")[0] for g in m.get("gpus", [])) or f"{m.get('cpu')}, {m.get('cores')} cores"
+    fig.suptitle(f"quatpose {dtype}: throughput against size — {where} "
                  f"({result['mode']}, {result['date'][:10]}).  Solid: NumPy in and out through the public API "
                  f"(e2e); dashed: kernel-only on the framework's arrays; black: roofline (same run)", fontsize=10)
     fig.tight_layout(rect=(0, 0.1, 1, 0.96))
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        with qio.atomic_output(path, force=force) as f:
+            fig.savefig(f, format="png", dpi=110)
+    finally:
+        plt.close(fig)
     return True
 
 
@@ -1466,25 +1530,29 @@ def default_name(result: dict) -> str:
     return f"cpu-{_slug(mach.get('cpu', 'cpu'))}-{mach.get('cores')}c"
 
 
+def output_paths(cfg: Config, name: str) -> tuple[Path, Path, list[tuple[str, Path]]]:
+    """(JSON, Markdown, [(dtype, PNG)]) of a run, the folder created; InputError for one that exists
+    (without ``--force``) or cannot be written."""
+    try:
+        cfg.out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot create the results folder {cfg.out}: {exc.strerror or exc}") from None
+    js, md = cfg.out / f"{name}.json", cfg.out / f"{name}.md"
+    pngs = [(dtype, cfg.out / (f"{name}.png" if i == 0 else f"{name}-{dtype}.png"))
+            for i, dtype in enumerate(cfg.dtypes)] if cfg.plot else []
+    for path in [js, md] + [png for _, png in pngs]:
+        qio.check_output_path(str(path), force=cfg.force)
+    return js, md, pngs
+
+
 def write_outputs(result: dict, cfg: Config) -> list[Path]:
-    cfg.out.mkdir(parents=True, exist_ok=True)
-    name = cfg.name or default_name(result)
-    result["name"] = name
-    paths = []
-    js = cfg.out / f"{name}.json"
-    with open(js, "w", encoding="utf-8") as f:
-        json.dump(_clean(result), f, indent=1, allow_nan=False)
-        f.write("\n")
-    paths.append(js)
-    md = cfg.out / f"{name}.md"
-    md.write_text(markdown(result), encoding="utf-8")
-    paths.append(md)
-    if cfg.plot:
-        for i, dtype in enumerate(cfg.dtypes):
-            png = cfg.out / (f"{name}.png" if i == 0 else f"{name}-{dtype}.png")
-            if plot(result, png, dtype):
-                paths.append(png)
-    return paths
+    """Write the JSON, the Markdown and the PNGs, each to a temporary file renamed when complete."""
+    js, md, pngs = output_paths(cfg, result["name"])
+    text = json.dumps(_clean(result), indent=1, allow_nan=False) + "\n"
+    for path, content in ((js, text), (md, markdown(result))):
+        with qio.atomic_output(str(path), force=cfg.force) as f:
+            f.write(content.encode("utf-8"))
+    return [js, md] + [png for dtype, png in pngs if plot(result, png, dtype, cfg.force)]
 
 
 def _clean(x):
@@ -1508,10 +1576,12 @@ def run(args: argparse.Namespace) -> int:
     result = harness.run()
     paths = write_outputs(result, cfg)
     if not cfg.quiet:
+        if result["targets"]:
+            sys.stderr.write(f"targets ({_targets_heading(result)}):\n")
         for t in result["targets"]:
-            ok = "-" if t["pass"] is None else ("PASS" if t["pass"] else "FAIL")
+            ok = t["verdict"].upper() if t["pass"] is not None else t["verdict"]
             val = "-" if t["measured"] is None else f"{t['measured']:.3g}"
-            sys.stderr.write(f"  {ok:4}  {t['what']}: {val} (target {t['target']}; {t['detail']})\n")
+            sys.stderr.write(f"  {ok}  {t['what']}: {val} (target {t['target']}; {t['detail']})\n")
         sys.stderr.write(f"wrote {', '.join(str(p) for p in paths)} in {result['elapsed_s']:.0f} s\n")
     return 130 if result.get("interrupted") else 0
 
