@@ -94,6 +94,16 @@ def _bad_cases(dtype):
         "from_matrix": ((m, 1e-4), [BAD_ROWS[2]]),  # only the non-finite matrix is NaN; the others raise only
         "from_axis_angle": ((axis, angle), every),
         "from_euler": (("ZXY", euler), every),
+        "to_rotvec": ((q,), every),
+        "from_rotvec": ((euler,), every),  # the zero vector is valid (the identity): only non-finite ones
+        "angle_between": ((good, q), every),
+        "pose_multiply": ((good, v, q, v), every),
+        "pose_inverse": ((q, v), every),
+        "relative_pose": ((q, v, good, v), every),
+        "transform_points": ((q, v, v), every),
+        "to_dual_quaternion": ((q, v), every),
+        "from_dual_quaternion": ((np.ascontiguousarray(np.concatenate([q, good], axis=1)),), every),
+        "sclerp": ((good, v, q, v, t), every),
     }
 
 

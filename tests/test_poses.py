@@ -449,8 +449,8 @@ def test_opencl_gpu_layout_runs_every_pose_op():
     from quatpose._backends import resolve
 
     _, dev = resolve("opencl", np.dtype(np.float32), 1)
-    gpu_like = ob.OpenCLDevice(dev.platform_index, dev.device_index, dev.platform, dev.device, vector_width=1)
-    gpu_like.zero_copy = False
+    gpu_like = ob.open_device(f"{dev.platform_index}:{dev.device_index},{ob.GPU_LAYOUT}")
+    assert gpu_like.vector_width(np.float32) == 1 and not gpu_like.zero_copy
     n = 37
     for dtype in [d for d in (np.float32, np.float64) if ob.supports_dtype(gpu_like, d)]:
         tol = 2 * TOL[np.dtype(dtype)]
