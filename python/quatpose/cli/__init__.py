@@ -21,8 +21,8 @@ from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
 
-from . import io as qio
-from .io import InputError
+from .. import io as qio
+from ..io import InputError
 
 PROG = "quatpose"
 DEFAULT_STEPS = 16
@@ -224,7 +224,7 @@ def _times_list(values: Sequence[str]) -> np.ndarray:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .interpolation import METHODS, POSITION_METHODS, TRAJECTORY_METHODS
+    from ..interpolation import METHODS, POSITION_METHODS, TRAJECTORY_METHODS
 
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
@@ -234,7 +234,7 @@ def build_parser() -> argparse.ArgumentParser:
                      description="Batched quaternion pose interpolation (slerp and friends) on files.",
                      epilog="examples:\n  quatpose demo --small\n  quatpose interpolate poses.npz -o out.npz --steps 32\n"
                             "  quatpose backends\n\nRun 'quatpose COMMAND --help' for the file formats.")
-    from . import __version__
+    from .. import __version__
 
     parser.add_argument("--version", action="version", version=f"quatpose {__version__}")
     parser.add_argument("--debug", action="store_true", default=False, help="show a traceback on errors")
@@ -307,7 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("backends", "What can run here: backends, devices, versions.", BACKENDS_EPILOG)
     p.set_defaults(func=cmd_backends)
 
-    from . import bench  # the harness's options, shared with bench/run_bench.py
+    from .. import bench  # the harness's options, shared with bench/run_bench.py
 
     p = add("bench", "Benchmark every backend against the memory roofline and the peers (bench/README.md).",
             BENCH_EPILOG)
@@ -495,13 +495,13 @@ def _rate(count: int, seconds: float) -> str:
 
 def _registry():
     """The backend registry module, imported on first use to keep ``quatpose --help`` fast."""
-    from . import _backends
+    from .. import _backends
 
     return _backends
 
 
 def _interpolation():
-    from . import interpolation
+    from .. import interpolation
 
     return interpolation
 
@@ -522,8 +522,8 @@ def _bad_row_error(src_name: str, named: Sequence[tuple[str, np.ndarray]], kind:
     (``q1 at pair 3 (line 5)``, ``q[1, 2]``).
     """
     ip = _interpolation()
-    from ._validation import ORTHONORMAL_TOL
-    from .reference import matrix_is_bad
+    from .._validation import ORTHONORMAL_TOL
+    from ..reference import matrix_is_bad
 
     tol = ORTHONORMAL_TOL[np.dtype(dtype)]
 
@@ -640,7 +640,7 @@ def _repaired_frames(src_name: str, named: Sequence[tuple[str, np.ndarray]],
                      label: Callable[[str, int], str]) -> list[np.ndarray]:
     """The nearest rotation of every frame of each member (--orthonormalize); the first frame it
     cannot repair (smallest row, then the first member) as an InputError naming it in the file."""
-    from ._validation import nearest_rotation
+    from .._validation import nearest_rotation
 
     repaired = [nearest_rotation(rows, check=False) for _, rows in named]  # NaN where not repairable
     hits = [(int(np.argmax(bad)), k) for k, bad in enumerate(~np.isfinite(r).all(axis=(-2, -1)) for r in repaired)
@@ -700,7 +700,7 @@ def cmd_interpolate(args) -> int:
 
         def times(start: int, stop: int) -> np.ndarray:
             return _even_times(0.0, 1.0, m, start, stop)
-    from ._validation import euler_sequence
+    from .._validation import euler_sequence
 
     if args.method == "euler-lerp":
         euler_sequence(args.seq)
@@ -1168,7 +1168,7 @@ def cmd_compare(args) -> int:
 
     ip = _interpolation()
     _check_backend_name(args.backend)
-    from ._validation import euler_sequence
+    from .._validation import euler_sequence
 
     euler_sequence(args.seq)
     qio.check_output_path(args.png, force=args.force, inputs=[args.input] if args.input else [])
@@ -1279,6 +1279,3 @@ def _device_listing(found: dict[str, str]) -> list[str]:
                     lines.append(f"drjit:{label}  Dr.Jit {label.upper()} backend")
     return lines
 
-
-if __name__ == "__main__":
-    sys.exit(main())
