@@ -13,10 +13,9 @@ import pytest
 import quatpose
 from support import backend_or_skip
 from quatpose import _backends as registry
-from quatpose import cli
 from quatpose import interpolation as ip
 from quatpose import io as qio
-from quatpose.cli import main
+from quatpose.cli import _output, main
 
 KERNEL_BACKENDS = ("warp", "opencl", "drjit")
 TOL = {np.dtype(np.float64): 1e-12, np.dtype(np.float32): 2e-6}
@@ -229,7 +228,7 @@ def test_each_chunk_is_computed_once(tmp_path, capsys, monkeypatch, out):
         return real(*args, **kwargs)
 
     monkeypatch.setattr(ip, "interpolate", counted)
-    monkeypatch.setattr(cli, "TARGET_CHUNK_POSES", 12)  # 2 pairs of 6 steps a chunk
+    monkeypatch.setattr(_output, "TARGET_CHUNK_POSES", 12)  # 2 pairs of 6 steps a chunk
     monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
     rc, stdout, err = run(capsys, "interpolate", tmp_path / "in.npz", "-o", tmp_path / f"o.{out}", "--steps", 6,
                           "--matrices", "--backend", "numpy")
@@ -792,17 +791,17 @@ def test_demo_small_from_environment(tmp_path, capsys, monkeypatch):
 
 def _compare_figures(monkeypatch):
     """The figures ``compare`` saves, drawn (so that their tick labels are formatted), as they are saved."""
-    from quatpose import cli
+    from quatpose.cli import _plots
 
     figures = []
-    save = cli._save_png
+    save = _plots._save_png
 
     def keep(fig, canvas_cls, path, force):
         save(fig, canvas_cls, path, force)
         fig.canvas.draw()
         figures.append(fig)
 
-    monkeypatch.setattr(cli, "_save_png", keep)
+    monkeypatch.setattr(_plots, "_save_png", keep)
     return figures
 
 
@@ -880,7 +879,7 @@ def test_compare_on_small_camera_steps(tmp_path, capsys, monkeypatch):
 
 
 def test_speed_ratio_text_tells_nearly_uniform_from_uniform():
-    from quatpose.cli import SPEED_RATIO, _metric_text
+    from quatpose.cli._metrics import SPEED_RATIO, _metric_text
 
     assert [_metric_text(SPEED_RATIO, v) for v in (1.0, 1 + 5.6e-8, 1.026, 2.4286, 2531.2, np.inf)] == \
         ["1", "1 + 5.6e-08", "1.026", "2.429", "2531", "inf"]
