@@ -7,13 +7,14 @@ import numpy as np
 
 
 def _registry():
-    """The backend registry module, imported on first use to keep ``quatpose --help`` fast."""
+    """The backend registry module."""
     from .. import _backends
 
     return _backends
 
 
 def _interpolation():
+    """The interpolation module."""
     from .. import interpolation
 
     return interpolation
@@ -21,13 +22,10 @@ def _interpolation():
 
 def _backend_info(backend: str, dtype: Any, work: int) -> tuple[str, str]:
     """(name, device description) of the backend that runs ``work`` elements (ValueError if it cannot run)."""
-    registry = _registry()
-
-    module, device = registry.resolve(backend, np.dtype(dtype), max(1, int(work)))
+    module, device = _registry().resolve(backend, np.dtype(dtype), max(1, int(work)))
     return getattr(module, "NAME", module.__name__.rsplit(".", 1)[-1]), module.describe(device)
 
 
 def _check_backend_name(backend: str) -> None:
-    registry = _registry()
-
-    registry.split(backend)
+    """ValueError unless the name in ``backend`` is a known backend (its device is checked when it is resolved)."""
+    _registry().split(backend)

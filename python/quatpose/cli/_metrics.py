@@ -9,8 +9,8 @@ from ._console import _out
 from ._library import _interpolation
 
 
-# The two cases of the frames picture: (title, q0, q1)
 def _demo_cases() -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """(title, q0, q1) of the lecture's example and of a general pair: the two cases of the frames picture."""
     import quatpose
 
     g = np.array([0.0, 0.0, 0.0, 1.0])

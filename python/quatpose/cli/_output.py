@@ -2,13 +2,15 @@
 from __future__ import annotations
 
 import os
+import time
 from typing import Any, Callable, Iterator
 
 import numpy as np
 
 from .. import io as qio
 from ..io import InputError
-from ._progress import _Progress
+from ._console import PROG, _out, _rate
+from ._progress import _Progress, _progress_enabled
 
 # Poses per chunk by default: what bounds the peak memory of interpolate and trajectory
 # (bench/README.md, "Memory of the command line", has the measured peaks).
@@ -65,14 +67,16 @@ def _even_times(first: Any, last: Any, m: int, start: int, stop: int) -> np.ndar
 
 def _write_output(args, out_kind: str, inputs: list[str], shape: tuple[int, int], dtype: np.dtype,
                   members: list[str], shared_times: Callable[[int, int], np.ndarray] | None,
-                  blocks: Iterator[_Block], csv_index: str, progress: "_Progress") -> list[str]:
+                  blocks: Iterator[_Block], csv_index: str, progress_label: str) -> list[str]:
     """Write each block of every member as it comes (each chunk is computed once); the members written.
 
     ``shared_times(start, stop)`` gives samples of the .npz's (M,) ``t``; without it ``t`` is (N, M),
-    from the blocks.  Times are written in float64 whatever ``dtype``.
+    from the blocks.  Times are written in float64 whatever ``dtype``.  The progress bar counts the
+    N x M poses as ``progress_label``.
     """
     n, m = shape
-    with qio.atomic_output(args.output, force=args.force, inputs=inputs) as f:
+    with _Progress(n * m, _progress_enabled(args), progress_label) as progress, \
+            qio.atomic_output(args.output, force=args.force, inputs=inputs) as f:
         if out_kind == "npz":
             layout = {"t": (np.float64, (m,) if shared_times else (n, m))}
             layout.update({key: (dtype, (n, m) + _MEMBER_TRAILING[key]) for key in members})
@@ -97,3 +101,12 @@ def _write_output(args, out_kind: str, inputs: list[str], shape: tuple[int, int]
                 progress.update(values["q"].shape[0] * values["q"].shape[1])
             writer.close()
     return ["t"] + members
+
+
+def _say_written(args, written: list[str], counted: str, poses: int, details: str, started: float,
+                 backend: tuple[str, str]) -> None:
+    """The closing line of interpolate and trajectory (none with --quiet): what was written, how fast, where."""
+    seconds = time.perf_counter() - started
+    if not args.quiet:
+        _out(f"{PROG}: wrote {args.output} ({', '.join(written)}): {counted} = {poses:,} poses ({details}) in "
+             f"{seconds:.2f} s, {_rate(poses, seconds)}poses/s; backend {backend[0]}: {backend[1]}")

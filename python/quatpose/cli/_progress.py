@@ -47,6 +47,12 @@ class _Progress:
             sys.stderr.flush()
             self.drawn = True
 
+    def __enter__(self) -> "_Progress":
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.close()
+
     def close(self) -> None:
         if self in _active_progress:
             _active_progress.remove(self)

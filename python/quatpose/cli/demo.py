@@ -76,8 +76,7 @@ def cmd_demo(args) -> int:
     got_q = np.empty((len(sample), m, 4), dtype)
     got_p = np.empty((len(sample), m, 3), dtype)
     elapsed = 0.0
-    progress = _Progress(n * m, _progress_enabled(args))
-    try:
+    with _Progress(n * m, _progress_enabled(args)) as progress:
         for start in range(0, n, chunk):
             stop = min(n, start + chunk)
             t0 = time.perf_counter()
@@ -88,8 +87,6 @@ def cmd_demo(args) -> int:
             got_q[sel] = res.q[sample[sel] - start]
             got_p[sel] = res.p[sample[sel] - start]
             progress.update((stop - start) * m)
-    finally:
-        progress.close()
     ref = ip.interpolate(a[sample].astype(np.float64), b[sample].astype(np.float64), m,
                          p0=pa[sample].astype(np.float64), p1=pb[sample].astype(np.float64), backend="numpy")
     err_q = float(np.max(np.abs(got_q.astype(np.float64) - ref.q)))

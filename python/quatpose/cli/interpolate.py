@@ -10,11 +10,11 @@ import numpy as np
 from .. import io as qio
 from ..io import InputError
 from ._bad_rows import _bad_row_error, _repaired_frames
-from ._console import PROG, _one_line, _out, _rate
+from ._console import _one_line
 from ._library import _backend_info, _check_backend_name, _interpolation
 from ._options import DEFAULT_STEPS, _times_list
-from ._output import _Block, _chunk_shape, _even_times, _member, _output_kind, _sample_slices, _write_output
-from ._progress import _Progress, _progress_enabled
+from ._output import (_Block, _chunk_shape, _even_times, _member, _output_kind, _sample_slices, _say_written,
+                      _write_output)
 
 
 def _interpolated_blocks(src: qio.PairSource, chunk: qio.PairChunk, times: Callable[[int, int], np.ndarray],
@@ -71,22 +71,13 @@ def cmd_interpolate(args) -> int:
     dtype = np.dtype(args.dtype) if args.dtype else src.file_dtype
     n = src.n
     rows, step = _chunk_shape(m, args)
-    backend_name, backend_desc = _backend_info(args.backend, dtype, min(n, rows) * step)
+    backend = _backend_info(args.backend, dtype, min(n, rows) * step)
     members = ["q"] + (["p"] if src.has_positions else []) + (["R"] if args.matrices else [])
-    progress = _Progress(n * m, _progress_enabled(args))
 
     def blocks() -> Iterator[_Block]:
         for chunk in src.chunks(rows, dtype):
             yield from _interpolated_blocks(src, chunk, times, m, args, dtype, members)
 
-    try:
-        written = _write_output(args, out_kind, [args.input], (n, m), dtype, members, times, blocks(), "pair",
-                                progress)
-    finally:
-        progress.close()
-    seconds = time.perf_counter() - started
-    if not args.quiet:
-        _out(f"{PROG}: wrote {args.output} ({', '.join(written)}): {n:,} pairs x {m} steps = {n * m:,} poses "
-             f"({dtype.name}, {args.method}) in {seconds:.2f} s, {_rate(n * m, seconds)}poses/s; "
-             f"backend {backend_name}: {backend_desc}")
+    written = _write_output(args, out_kind, [args.input], (n, m), dtype, members, times, blocks(), "pair", "poses")
+    _say_written(args, written, f"{n:,} pairs x {m} steps", n * m, f"{dtype.name}, {args.method}", started, backend)
     return 0

@@ -10,11 +10,11 @@ import numpy as np
 from .. import io as qio
 from ..io import InputError
 from ._bad_rows import _bad_row_error
-from ._console import PROG, _one_line, _out, _rate
+from ._console import _one_line
 from ._library import _backend_info, _check_backend_name, _interpolation
 from ._options import _times_list
-from ._output import _Block, _chunk_shape, _even_times, _member, _output_kind, _sample_slices, _write_output
-from ._progress import _Progress, _progress_enabled
+from ._output import (_Block, _chunk_shape, _even_times, _member, _output_kind, _sample_slices, _say_written,
+                      _write_output)
 
 
 def cmd_trajectory(args) -> int:
@@ -38,10 +38,9 @@ def cmd_trajectory(args) -> int:
 
     shared = listed is not None or src.shared_times
     rows, step = _chunk_shape(m, args)
-    backend_name, backend_desc = _backend_info(args.backend, dtype, min(b, rows) * step)
+    backend = _backend_info(args.backend, dtype, min(b, rows) * step)
     members = ["q"] + (["p"] if src.has_positions else []) + (["R"] if args.matrices else []) \
         + (["omega"] if args.angular_velocity else [])
-    progress = _Progress(b * m, _progress_enabled(args), "samples")
 
     def blocks() -> Iterator[_Block]:
         for start, times, rot, pos in src.chunks(rows, dtype):
@@ -77,14 +76,8 @@ def cmd_trajectory(args) -> int:
     def shared_times(start: int, stop: int) -> np.ndarray:
         return sample_times(src.times, start, stop)
 
-    try:
-        written = _write_output(args, out_kind, [args.keys], (b, m), dtype, members,
-                                shared_times if shared else None, blocks(), "trajectory", progress)
-    finally:
-        progress.close()
-    seconds = time.perf_counter() - started
-    if not args.quiet:
-        _out(f"{PROG}: wrote {args.output} ({', '.join(written)}): {b:,} trajectories x {m} samples = {b * m:,} "
-             f"poses ({dtype.name}, {args.method}, {args.positions} positions) in {seconds:.2f} s, "
-             f"{_rate(b * m, seconds)}poses/s; backend {backend_name}: {backend_desc}")
+    written = _write_output(args, out_kind, [args.keys], (b, m), dtype, members, shared_times if shared else None,
+                            blocks(), "trajectory", "samples")
+    _say_written(args, written, f"{b:,} trajectories x {m} samples", b * m,
+                 f"{dtype.name}, {args.method}, {args.positions} positions", started, backend)
     return 0
