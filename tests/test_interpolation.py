@@ -413,7 +413,7 @@ def test_trajectory_slerp_matches_scipy_slerp():
 def test_trajectory_clamps_outside_the_keyframes():
     times, q, p = keyframes()
     for method in ("slerp", "squad"):
-        traj = Trajectory(times, q, p, method=method, positions="catmull-rom", backend="numpy")
+        traj = Trajectory(times, q, p, method=method, positions="catmull-rom", outside="clamp", backend="numpy")
         out = traj([times[0] - 5, times[0], times[-1], times[-1] + 1])
         np.testing.assert_allclose(matrices(out.q[0, [0, 1]]), matrices(q[[0, 0]]), atol=1e-15)
         np.testing.assert_allclose(matrices(out.q[0, [2, 3]]), matrices(q[[-1, -1]]), atol=1e-15)
@@ -421,6 +421,85 @@ def test_trajectory_clamps_outside_the_keyframes():
         w = traj.angular_velocity([times[0] - 5, times[-1] + 1])
         np.testing.assert_array_equal(w, 0)
         assert np.all(np.abs(traj.angular_velocity([times[0], times[-1]])) > 0)
+
+
+def test_trajectory_raises_outside_the_keyframes_by_default():
+    times = np.array([0.0, 1.0, 2.5])
+    q = quatpose.random((3,), seed=2)
+    traj = Trajectory(times, q, np.zeros((3, 3)), backend="numpy")
+    assert traj.outside == "raise"
+    inside = traj(times)  # the ends themselves are inside
+    np.testing.assert_allclose(matrices(inside.q[0]), matrices(q), atol=1e-14)
+    for call in (traj, traj.angular_velocity, traj.velocity):
+        with pytest.raises(ValueError) as err:
+            call([0.5, 2.5, 2.75, -1.0, 1.0])
+        assert str(err.value) == (
+            "`times` has 2 of 5 samples outside the keyframe times [0.0, 2.5]; the first is times[2] = 2.75.  "
+            'Pass outside="clamp" to hold the end poses there or outside="extrapolate" to continue the end segments.')
+        assert "np.float64" not in str(err.value)
+
+
+def test_trajectory_outside_error_names_the_trajectory_of_per_trajectory_times():
+    times = np.array([[0.0, 1.0], [0.0, 3.0]])
+    traj = Trajectory(times, quatpose.random((2, 2), seed=3), backend="numpy")
+    with pytest.raises(ValueError, match=r"1 of 2 samples outside the keyframe times of trajectory 0 \[0.0, 1.0\]; "
+                                         r"the first is times\[1\] = 3.0\."):
+        traj([0.5, 3.0])
+    with pytest.raises(ValueError, match=r"1 of 4 samples .* of trajectory 1 \[0.0, 3.0\]; the first is "
+                                         r"times\[1, 1\] = 3.5\."):
+        traj([[0.5, 1.0], [0.5, 3.5]])
+    with pytest.raises(ValueError, match="Unknown `outside` 'hold'; expected one of 'raise', 'clamp', 'extrapolate'."):
+        Trajectory(times, quatpose.random((2, 2), seed=3), outside="hold")
+
+
+@pytest.mark.parametrize("method", ["slerp", "squad"])
+@pytest.mark.parametrize("positions", ["linear", "catmull-rom"])
+def test_trajectory_extrapolates_along_the_end_chords(method, positions):
+    """Beyond the ends: slerp of the end segment's keyframes at u < 0 or u > 1 (SciPy's Slerp of those two
+    keyframes, extrapolated with the constant rotation vector of the chord), positions on the chord's line."""
+    times, q, p = keyframes(k=6, seed=7)
+    traj = Trajectory(times, q, p, method=method, positions=positions, outside="extrapolate", backend="numpy")
+    h0, h1 = times[1] - times[0], times[-1] - times[-2]
+    before = times[0] - np.array([0.25, 1.0, 3.0]) * h0
+    after = times[-1] + np.array([0.25, 1.0, 3.0]) * h1
+    got = traj(np.concatenate([before, after]))
+    first = Rotation.from_quat(q[[0, 1]])
+    last = Rotation.from_quat(q[[-2, -1]])
+
+    def chord(r: Rotation, u: np.ndarray) -> np.ndarray:
+        step = (r[1] * r[0].inv()).as_rotvec()
+        return (Rotation.from_rotvec(u[:, None] * step) * r[0]).as_matrix()
+
+    np.testing.assert_allclose(matrices(got.q[0, :3]), chord(first, (before - times[0]) / h0), atol=1e-12)
+    np.testing.assert_allclose(matrices(got.q[0, 3:]), chord(last, (after - times[-2]) / h1), atol=1e-12)
+    u0 = ((before - times[0]) / h0)[:, None]
+    u1 = ((after - times[-2]) / h1)[:, None]
+    np.testing.assert_allclose(got.p[0, :3], (1 - u0) * p[0] + u0 * p[1], atol=1e-12)
+    np.testing.assert_allclose(got.p[0, 3:], (1 - u1) * p[-2] + u1 * p[-1], atol=1e-12)
+    # velocities: the end chords', constant outside, and equal to the curve's own at the end keyframes (C¹)
+    w = traj.angular_velocity(np.concatenate([before, [times[0]], [times[-1]], after]))[0]
+    w0 = (first[1] * first[0].inv()).as_rotvec() / h0
+    w1 = (last[1] * last[0].inv()).as_rotvec() / h1
+    np.testing.assert_allclose(w[:4], np.broadcast_to(w0, (4, 3)), atol=1e-12)
+    np.testing.assert_allclose(w[4:], np.broadcast_to(w1, (4, 3)), atol=1e-12)
+    vel = traj.velocity(np.concatenate([before, [times[0]], [times[-1]], after]))[0]
+    np.testing.assert_allclose(vel[:4], np.broadcast_to((p[1] - p[0]) / h0, (4, 3)), atol=1e-12)
+    np.testing.assert_allclose(vel[4:], np.broadcast_to((p[-1] - p[-2]) / h1, (4, 3)), atol=1e-12)
+    # inside, extrapolate changes nothing
+    s = np.linspace(times[0], times[-1], 50)
+    plain = Trajectory(times, q, p, method=method, positions=positions, backend="numpy")
+    np.testing.assert_array_equal(traj(s).q, plain(s).q)
+    np.testing.assert_array_equal(traj(s).p, plain(s).p)
+
+
+def test_trajectory_extrapolation_refuses_samples_too_far_out():
+    times = np.array([0.0, 1.0])
+    q = quatpose.random((2,), np.float32, seed=4)
+    traj = Trajectory(times, q, outside="extrapolate", backend="numpy")
+    assert np.isfinite(traj([-9999.0, 10000.0]).q).all()
+    with pytest.raises(ValueError, match=r"`times\[1\]` = 20002.0 is 2e\+04 end-segment lengths outside the "
+                                         r"keyframe times; in float32 extrapolation goes at most 10000 of them."):
+        traj([0.5, 20002.0])
 
 
 def test_squad_interpolates_the_keyframes_like_rotation_spline():
@@ -500,9 +579,10 @@ def test_flipped_keyframes_give_the_same_rotations(method):
 
 
 @pytest.mark.parametrize("method", ["slerp", "squad"])
-def test_batched_trajectories_equal_a_loop(method):
+@pytest.mark.parametrize("outside", ["clamp", "extrapolate"])
+def test_batched_trajectories_equal_a_loop(method, outside):
     times, q, p = keyframes(k=5, seed=9, b=4)
-    traj = Trajectory(times, q, p, method=method, positions="catmull-rom", backend="numpy")
+    traj = Trajectory(times, q, p, method=method, positions="catmull-rom", outside=outside, backend="numpy")
     shared = np.linspace(-1.0, 6.0, 23)
     own = np.sort(np.random.default_rng(10).uniform(-1.5, 8.0, (4, 17)), axis=1)
     own[:, 3] = times[:, 2]  # exactly at a knot
@@ -510,14 +590,15 @@ def test_batched_trajectories_equal_a_loop(method):
         batch, w = traj(s), traj.angular_velocity(s)
         v = traj.velocity(s)
         for b in range(4):
-            one = Trajectory(times[b], q[b], p[b], method=method, positions="catmull-rom", backend="numpy")
+            one = Trajectory(times[b], q[b], p[b], method=method, positions="catmull-rom", outside=outside,
+                             backend="numpy")
             sb = s if s.ndim == 1 else s[b]
             np.testing.assert_array_equal(batch.q[b], one(sb).q[0])
             np.testing.assert_array_equal(batch.p[b], one(sb).p[0])
             np.testing.assert_array_equal(w[b], one.angular_velocity(sb)[0])
             np.testing.assert_array_equal(v[b], one.velocity(sb)[0])
-    shared_times = Trajectory(times[0], q, method=method, backend="numpy")  # (K,) times, (B, K, 4) keyframes
-    np.testing.assert_array_equal(shared_times(shared).q[2], Trajectory(times[0], q[2], method=method,
+    shared_times = Trajectory(times[0], q, method=method, outside=outside, backend="numpy")  # (K,) times, (B, K, 4)
+    np.testing.assert_array_equal(shared_times(shared).q[2], Trajectory(times[0], q[2], method=method, outside=outside,
                                                                         backend="numpy")(shared).q[0])
 
 
@@ -598,18 +679,21 @@ def test_trajectory_validation():
         traj.velocity([0.0])
 
 
+@pytest.mark.parametrize("outside", ["clamp", "extrapolate"])
 @pytest.mark.parametrize("method", ["slerp", "squad"])
-def test_trajectory_on_every_backend(method, target):
+def test_trajectory_on_every_backend(method, outside, target):
     name, dtype = target
     times, q, p = keyframes(k=5, seed=14, b=3)
     q = q.astype(dtype)
     p = p.astype(dtype)
     s = np.linspace(-1.0, 7.0, 41)
-    got = Trajectory(times, q, p, method=method, positions="catmull-rom", backend=name)
-    ref = Trajectory(times, q, p, method=method, positions="catmull-rom", backend="numpy")
+    got = Trajectory(times, q, p, method=method, positions="catmull-rom", outside=outside, backend=name)
+    ref = Trajectory(times, q, p, method=method, positions="catmull-rom", outside=outside, backend="numpy")
     out = got(s)
     assert out.q.dtype == dtype and out.p.dtype == dtype and got.angular_velocity(s).dtype == dtype
-    assert np.max(angle(out.q, ref(s).q)) <= 8 * TOL[dtype]
+    # slerp's error grows like |u| beyond the ends (docs/errors.md), u up to ~7 end-segment lengths here
+    reach = 1.0 if outside == "clamp" else np.max(np.abs(got._locate(s)[2]))
+    assert np.max(angle(out.q, ref(s).q)) <= 8 * TOL[dtype] * reach
     wscale = max(1.0, np.abs(ref.angular_velocity(s)).max())
     np.testing.assert_allclose(got.angular_velocity(s), ref.angular_velocity(s), atol=1e3 * TOL[dtype] * wscale)
-    np.testing.assert_allclose(out.p, ref(s).p, atol=10 * TOL[dtype])
+    np.testing.assert_allclose(out.p, ref(s).p, atol=10 * TOL[dtype] * reach)

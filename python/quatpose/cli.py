@@ -730,7 +730,8 @@ def cmd_trajectory(args) -> int:
                     raise bad
             try:
                 q = ip.from_frames(rot, backend=args.backend) if src.kind == "frames" else rot
-                traj = ip.Trajectory(times, q, pos, method=args.method, positions=args.positions, backend=args.backend)
+                traj = ip.Trajectory(times, q, pos, method=args.method, positions=args.positions, outside="clamp",
+                                     backend=args.backend)
                 s = sample_times(times)
                 poses = traj(s)
                 omega = traj.angular_velocity(s) if args.angular_velocity else None

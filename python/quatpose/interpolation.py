@@ -46,6 +46,7 @@ __all__ = [
     "METHODS",
     "TRAJECTORY_METHODS",
     "POSITION_METHODS",
+    "OUTSIDE_MODES",
     "Poses",
     "Trajectory",
     "interpolate",
@@ -64,6 +65,9 @@ TRAJECTORY_METHODS: tuple[str, ...] = ("slerp", "squad")
 
 POSITION_METHODS: tuple[str, ...] = ("linear", "catmull-rom")
 """Position methods of :class:`Trajectory`."""
+
+OUTSIDE_MODES: tuple[str, ...] = ("raise", "clamp", "extrapolate")
+"""What :class:`Trajectory` does with sample times outside its keyframe times."""
 
 
 # --------------------------------------------------------------------------- result
@@ -455,18 +459,29 @@ class Trajectory:
         (velocity per unit time, C¹ in time), ``m_0`` and ``m_{K−1}`` the end
         chords' velocities.  Not the centripetal variant: its knots come from
         point distances and would not pass the keyframes at their times.
+    outside : what a sample time outside [t_0, t_{K−1}] of its trajectory gets.
+        ``"raise"`` (default, as SciPy's ``Slerp``) — ValueError naming the
+        first such time and the range.
+        ``"clamp"`` — the pose is held at the end keyframe; velocities there are zero.
+        ``"extrapolate"`` — the end segment's chord continues: slerp of its two
+        keyframes at u < 0 or u > 1 (constant angular velocity) and positions
+        on the line through them (constant velocity), for every method.  Since
+        squad and Catmull–Rom end with the end chord's velocities, this is C¹
+        for them too.  A sample more than ``quatpose._validation.PARAMETER_LIMIT``
+        end-segment lengths away (1e4 in float32, 1e8 in float64) raises
+        ValueError, as slerp's ``t`` does.
     backend, check : as everywhere in quatpose.
 
     Calling the trajectory with sample times (M,) (shared) or (B, M) gives
-    :class:`Poses` with ``q`` (B, M, 4).  Samples outside [t_0, t_{K−1}] of
-    their trajectory are clamped: the pose is held at the end keyframe and the
-    angular velocity there is zero.  The dtype follows ``q`` (and ``p``).
+    :class:`Poses` with ``q`` (B, M, 4); samples outside the keyframe times are
+    handled as ``outside`` says.  The dtype follows ``q`` (and ``p``).
     """
 
     def __init__(self, times: Any, q: Any, p: Any = None, *, method: str = "slerp", positions: str = "linear",
-                 backend: str = "auto", check: bool = True):
+                 outside: str = "raise", backend: str = "auto", check: bool = True):
         self.method = _method("method", method, TRAJECTORY_METHODS)
         self.positions = _method("positions", positions, POSITION_METHODS)
+        self.outside = _method("outside", outside, OUTSIDE_MODES)
         self.backend = backend
         qa = v.as_numeric_array("q", q)
         if qa.ndim == 2 and qa.shape[1] == 4:
@@ -561,7 +576,9 @@ class Trajectory:
     # ----------------------------------------------------------------- sampling
 
     def _locate(self, times: Any):
-        """(sample times (M,) or (B, M) as given, segment (B, M), u (B, M) float64, inside (B, M))."""
+        """(sample times (M,) or (B, M) as given, segment (B, M), u (B, M) float64, moving (B, M), h (B, M)).
+
+        ``moving`` is False where a sample is held at an end keyframe (``outside="clamp"``)."""
         s = v.as_numeric_array("times", times).astype(np.float64)
         b, k = self.q.shape[:2]
         if s.ndim == 0:
@@ -575,8 +592,10 @@ class Trajectory:
         knots = self.times
         full = np.broadcast_to(s, (b, s.shape[-1]))
         lo, hi = np.broadcast_to(knots[..., :1], (b, 1)), np.broadcast_to(knots[..., -1:], (b, 1))
-        clamped = np.clip(full, lo, hi)
         inside = (full >= lo) & (full <= hi)
+        if self.outside == "raise" and not inside.all():
+            raise _outside_error(s, full, inside, lo, hi, per_trajectory=knots.ndim == 2 and b > 1)
+        clamped = np.clip(full, lo, hi)
         if knots.ndim == 1:
             seg = np.searchsorted(knots, clamped, side="right") - 1
         else:
@@ -585,6 +604,10 @@ class Trajectory:
         t0 = np.take_along_axis(np.broadcast_to(knots, (b, k)), seg, axis=1)
         h = np.take_along_axis(self._h, seg, axis=1)
         u = np.clip((clamped - t0) / h, 0.0, 1.0)
+        if self.outside == "extrapolate":  # u < 0 or u > 1 on the end segments
+            u = np.where(inside, u, (full - t0) / h)
+            _check_extrapolation(s, full, u, self.dtype)
+            return s, seg, u, np.ones_like(inside), h
         return s, seg, u, inside, h
 
     def _evaluate(self, seg: np.ndarray, u: np.ndarray):
@@ -592,13 +615,19 @@ class Trajectory:
         be = self.backend
         uu = u.astype(self.dtype)
         qa, qb = _take(self.q, seg), _take(self.q, seg + 1)
-        a = _api.slerp(qa, qb, uu, backend=be, check=False)
         if self.method == "slerp":
-            return a, None
+            return _api.slerp(qa, qb, uu, backend=be, check=False), None
+        beyond = (u < 0) | (u > 1)  # extrapolated samples: squad's formula is for 0 <= u <= 1 only
+        inner = np.clip(u, 0.0, 1.0)
+        uu = inner.astype(self.dtype)
+        a = _api.slerp(qa, qb, uu, backend=be, check=False)
         sa, sb = _take(self.controls, seg), _take(self.controls, seg + 1)
         bb = _api.slerp(sa, sb, uu, backend=be, check=False)
-        w = 2.0 * u * (1.0 - u)
+        w = 2.0 * inner * (1.0 - inner)
         q = _api.slerp(a, bb, w.astype(self.dtype), backend=be, check=False)
+        if beyond.any():  # the end chord's slerp continues (squad ends with the chord's velocity)
+            q = np.array(q, copy=True)
+            q[beyond] = _api.slerp(qa[beyond], qb[beyond], u[beyond].astype(self.dtype), backend=be, check=False)
         return q, (a, bb, w)
 
     def __call__(self, times: Any) -> Poses:
@@ -615,8 +644,9 @@ class Trajectory:
         pa, pb = _take(p, seg), _take(p, seg + 1)
         uu = u[..., None]
         hh = h[..., None]
+        line = (pb - pa) / hh if derivative else (1.0 - uu) * pa + uu * pb
         if self.positions == "linear":
-            out = (pb - pa) / hh if derivative else (1.0 - uu) * pa + uu * pb
+            out = line
         else:
             ma, mb = _take(self._tangents, seg) * hh, _take(self._tangents, seg + 1) * hh  # per unit u
             u2, u3 = uu * uu, uu * uu * uu
@@ -626,15 +656,17 @@ class Trajectory:
             else:
                 out = ((2 * u3 - 3 * u2 + 1) * pa + (u3 - 2 * u2 + uu) * ma + (-2 * u3 + 3 * u2) * pb
                        + (u3 - u2) * mb)
+            # extrapolated samples continue on the end chord's line (the spline ends with its velocity)
+            out = np.where((uu < 0) | (uu > 1), line, out)
         return out.astype(self.dtype)
 
     def velocity(self, times: Any) -> np.ndarray:
-        """Linear velocity (B, M, 3) of the positions per unit time (zero outside [t_0, t_{K−1}])."""
+        """Linear velocity (B, M, 3) of the positions per unit time (zero where ``outside="clamp"`` holds a sample)."""
         if self.p is None:
             raise ValueError("This trajectory has no positions (`p` was not given).")
-        s, seg, u, inside, h = self._locate(times)
+        s, seg, u, moving, h = self._locate(times)
         out = self._positions(seg, u, h, derivative=True)
-        return np.where(inside[..., None], out, 0).astype(self.dtype)
+        return np.where(moving[..., None], out, 0).astype(self.dtype)
 
     def angular_velocity(self, times: Any) -> np.ndarray:
         """Angular velocity (B, M, 3) in the world frame (F), rad per unit time; analytic for both methods.
@@ -647,9 +679,9 @@ class Trajectory:
         with ω_a, ω_b the (constant) world angular velocities of the two
         slerps per unit u and J_l the left Jacobian of SO(3); ``ω = ω_u / h_i``.
         At a knot both sides give
-        ``R(q_i) (rotvec(q_i⁻¹ q_{i+1}) − rotvec(q_i⁻¹ q_{i−1})) / (t_{i+1} − t_{i−1})`` (C¹).  Zero for samples outside [t_0, t_{K−1}] (clamped, held still).
+        ``R(q_i) (rotvec(q_i⁻¹ q_{i+1}) − rotvec(q_i⁻¹ q_{i−1})) / (t_{i+1} − t_{i−1})`` (C¹).  Zero where ``outside="clamp"`` holds a sample; the end chord's when extrapolated.
         """
-        s, seg, u, inside, h = self._locate(times)
+        s, seg, u, moving, h = self._locate(times)
         be = self.backend
         omega_a = _take(self._chord, seg)  # per unit u, world
         if self.method == "slerp":
@@ -670,12 +702,40 @@ class Trajectory:
             carry = _api.multiply(q, a_conj, backend=be)  # exp(ρ)
             omega = _left_jacobian(rho, rho_dot) + np.asarray(
                 _api.rotate(carry, omega_a.astype(self.dtype), backend=be, check=False), np.float64)
+            omega = np.where(((u < 0) | (u > 1))[..., None], omega_a, omega)  # extrapolated: the end chord's
         omega = omega / h[..., None]
-        return np.where(inside[..., None], omega, 0.0).astype(self.dtype)
+        return np.where(moving[..., None], omega, 0.0).astype(self.dtype)
 
 
 def _index_str(idx: tuple) -> str:
     return ", ".join(str(int(i)) for i in idx)
+
+
+def _outside_error(s: np.ndarray, full: np.ndarray, inside: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                   per_trajectory: bool) -> ValueError:
+    """The error of ``outside="raise"``: how many samples are outside, the first one, and its range."""
+    b, m = np.unravel_index(int(np.argmax(~inside)), inside.shape)
+    index = f"[{m}]" if s.ndim == 1 else f"[{b}, {m}]"
+    of = f" of trajectory {b}" if per_trajectory else ""
+    count = int(np.count_nonzero(~inside)) if s.ndim == 2 else int(np.count_nonzero(~inside.all(axis=0)))
+    return ValueError(
+        f"`times` has {count} of {s.size} samples outside the keyframe times{of} [{float(lo[b, 0])!r}, "
+        f"{float(hi[b, 0])!r}]; the first is times{index} = {float(full[b, m])!r}.  Pass outside=\"clamp\" to "
+        "hold the end poses there or outside=\"extrapolate\" to continue the end segments."
+    )
+
+
+def _check_extrapolation(s: np.ndarray, full: np.ndarray, u: np.ndarray, dtype: np.dtype) -> None:
+    """ValueError for a sample farther from the keyframes than slerp extrapolates accurately."""
+    limit = v.PARAMETER_LIMIT[np.dtype(dtype)]
+    far = np.abs(u) > limit
+    if far.any():
+        b, m = np.unravel_index(int(np.argmax(far)), far.shape)
+        index = f"[{m}]" if s.ndim == 1 else f"[{b}, {m}]"
+        raise ValueError(
+            f"`times{index}` = {float(full[b, m])!r} is {float(abs(u[b, m])):.3g} end-segment lengths outside the "
+            f"keyframe times; in {np.dtype(dtype).name} extrapolation goes at most {limit:g} of them."
+        )
 
 
 def _searchsorted_rows(knots: np.ndarray, samples: np.ndarray) -> np.ndarray:
