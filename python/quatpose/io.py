@@ -878,3 +878,7 @@ class CsvPoseWriter:
     def close(self) -> None:
         self._f.flush()
         self._f.detach()
+
+
+from ._trajectory_formats import TrajectoryData, read_trajectory, write_trajectory  # noqa: E402  (trajectory files)
+__all__ += ["TrajectoryData", "read_trajectory", "write_trajectory"]
