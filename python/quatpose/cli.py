@@ -277,6 +277,11 @@ def build_parser() -> argparse.ArgumentParser:
     output_options(p, f"trajectories per chunk (default: about {TARGET_CHUNK_POSES:,} samples per chunk)")
     p.set_defaults(func=cmd_trajectory)
 
+    from . import _cli_convert, _cli_resample  # trajectory files: their commands live in their own modules
+
+    _cli_resample.add_command(add)
+    _cli_convert.add_command(add)
+
     p = add("demo", "The lecture's example, a million-pose benchmark checked against the reference, pictures.",
             DEMO_EPILOG)
     p.add_argument("--small", action="store_true", help="10,000 pairs instead of 1,000,000 (also QUATPOSE_DEMO_SMALL=1)")
