@@ -157,10 +157,11 @@ def test_resample_like_a_euroc_reference_keeps_its_nanoseconds(tmp_path, capsys)
 
 def test_resample_a_euroc_input_at_a_rate_gives_whole_nanoseconds(tmp_path, capsys):
     gt = euroc_file(tmp_path / "data.csv", n=40)
-    rc, _, err = run(capsys, "resample", tmp_path / "data.csv", "-o", tmp_path / "imu.euroc", "--rate", 400,
+    rc, _, err = run(capsys, "resample", tmp_path / "data.csv", "-o", tmp_path / "imu.csv", "--rate", 400,
                      "--backend", "numpy", "--chunk", 16)
     assert rc == 0, err
-    got = qio.read_trajectory(tmp_path / "imu.euroc")
+    got = qio.read_trajectory(tmp_path / "imu.csv")
+    assert got.format == "euroc"  # a .csv OUT of a EuRoC IN is EuRoC
     k = np.arange(len(got.times))
     np.testing.assert_array_equal(got.times_ns, gt.times_ns[0] + np.rint(k * 1e9 / 400).astype(np.int64))
     assert got.times_ns[-1] <= gt.times_ns[-1]

@@ -55,30 +55,41 @@ def small_blocks(monkeypatch):
 # --------------------------------------------------------------------------- the number parser
 
 
-@pytest.mark.parametrize("mixed", [False, True], ids=["plain-decimals", "mixed"])
-def test_parsed_numbers_have_the_bits_of_pythons_float(mixed, small_blocks):
-    """Plain decimals take the integer fast path, everything else np.loadtxt's floats: either way the bits
-    of Python's float (which rounds correctly) for every field."""
-    rng = np.random.default_rng(1)
+def random_fields(rng, form: str, count: int) -> list[str]:
+    """Numbers as text: "plain" decimals (15 or fewer digits), "exponent" (every field m.mmme±xx, as
+    KITTI's %e), or "mixed" (also 17-digit reprs, nan, inf, -0.0, 5., .5, huge and tiny values)."""
     fields = []
-    for _ in range(4000):
-        kind = rng.integers(8 if mixed else 5)
-        digits = int(rng.integers(1, 18 if mixed else 16))
+    for _ in range(count):
+        digits = int(rng.integers(1, {"plain": 16, "exponent": 16, "mixed": 18}[form]))
         mantissa = "".join(rng.choice(list("0123456789"), digits))
         point = int(rng.integers(0, digits + 1))
-        text = mantissa[:point] + "." + mantissa[point:] if kind < 4 else mantissa
+        text = mantissa[:point] + "." + mantissa[point:] if rng.integers(5) else mantissa
+        if form == "exponent":
+            exponent = f"{int(rng.integers(0, 7)):0{int(rng.integers(1, 3))}d}"  # |e - k| <= 22
+            text += rng.choice(["e", "E"]) + rng.choice(["", "+", "-"]) + exponent
+        kind = rng.integers(8) if form == "mixed" else 0
         if kind == 5:
             text = f"{rng.normal() * 10.0 ** rng.integers(-30, 30):.6e}"
         if kind == 6:
             text = repr(float(rng.normal()))
         if kind == 7:
             text = rng.choice(["-0.0", "0.000", "-0", "5.", ".5", "-.25", "+1.5", "1e-300", "12345678901234567",
-                               "0.1", "-0.0000", "9007199254740993", "1.7976931348623157e308", "-nan", "inf"])
+                               "0.1", "-0.0000", "9007199254740993", "1.7976931348623157e308", "-nan", "inf",
+                               "-0.000000e+00"])
         fields.append(("-" if rng.integers(2) and not text.startswith(("-", "+")) else "") + text)
+    return fields
+
+
+@pytest.mark.parametrize("form", ["plain", "exponent", "mixed"])
+def test_parsed_numbers_have_the_bits_of_pythons_float(form, small_blocks):
+    """Plain decimals and all-exponent lines take the integer fast path, everything else np.loadtxt's
+    floats: either way the bits of Python's float (which rounds correctly) for every field."""
+    rng = np.random.default_rng(1)
+    fields = random_fields(rng, form, 4000)
     rows = [fields[i:i + 4] for i in range(0, len(fields), 4)]
     layout = tf._Layout("x.txt", ("a", "b", "c", "d"), None)
     block = "".join(" ".join(r) + "\n" for r in rows).encode()
-    if not mixed:
+    if form != "mixed":
         assert tf._fixed_point(block, 4, None, None) is not None
     values = np.concatenate([tf._parse_block(layout, b, 1)[0] for _, b in tf._blocks(_Bytes(block), 1, None)])
     expected = np.array([[float(x) for x in r] for r in rows])
@@ -97,11 +108,12 @@ class _Bytes:
 
 def test_fast_path_is_taken_for_plain_decimals_and_refused_otherwise():
     assert tf._fixed_point(b"1.5 -0.25 3\n2 .5 -7.\n", 3, None, None) is not None
+    assert tf._fixed_point(b"1.5e5 -2E-3 3e+00\n", 3, None, None) is not None
     for text in (b"1e5 2 3\n", b"nan 2 3\n", b"1.2.3 4 5\n", b"1 2 3 # note\n", b"12345678901234567 1 2\n",
-                 b"0.00000000000000000000001 1 2\n"):
-        assert tf._fixed_point(text, 3, None, None) is None, text
-    digits, decimals = tf._fixed_point(b"1403636579758555392,1.5\n", 2, ",", 0)  # an integer column may be big
-    assert digits[0, 0] == 1403636579758555392 and decimals.tolist() == [[0, 1]]
+                 b"0.00000000000000000000001 1 2\n", b"1.5 e5 2.0e1\n", b"1e5e5 e5 1e1\n", b"1e99 1e1 1e1\n"):
+        assert tf._fixed_point(text, 3 if text.count(b" ") == 2 else 2, None, None) is None, text
+    values, integers = tf._fixed_point(b"1403636579758555392,1.5\n", 2, ",", 0)  # an integer column may be big
+    assert integers.tolist() == [1403636579758555392] and values[0, 1] == 1.5
     assert tf._fixed_point(b"14036365.5,1.5\n", 2, ",", 0) is None  # a point in the integer column
 
 

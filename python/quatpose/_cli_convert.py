@@ -25,6 +25,7 @@ trajectory formats (--from / --to, else from the file's suffix):
          integer nanoseconds, kept exactly from a EuRoC input
   npz    times (K,), q (K, 4) (x, y, z, w), p (K, 3): the keyframes of 'quatpose trajectory'
   csv    trajectory,step,t,q_x,q_y,q_z,q_w[,p_x,p_y,p_z]: the CSV of 'quatpose trajectory'
+         (a .csv OUT is EuRoC when IN is EuRoC, else this)
 Times must increase strictly; a bad line is named with its number.  Numbers are written
 with the fewest digits that read back to the same float64.
 """
@@ -70,9 +71,13 @@ def _format(path: str, given: str | None, option: str, *, writing: bool) -> str:
     return tf.trajectory_format(path, given, writing=writing)
 
 
-def output_format(args, inputs: list[str]) -> str:
-    """OUT's format; OUT (and --out-times) checked writable before anything is read."""
-    fmt = _format(args.output, args.to_format, "--to", writing=True)
+def output_format(args, inputs: list[str], in_format: str) -> str:
+    """OUT's format (a .csv OUT of a EuRoC IN is EuRoC); OUT (and --out-times) checked writable before
+    anything is read."""
+    given = args.to_format
+    if given is None and in_format == "euroc" and os.path.splitext(args.output)[1].lower() == ".csv":
+        given = "euroc"
+    fmt = _format(args.output, given, "--to", writing=True)
     qio.check_output_path(args.output, force=args.force, inputs=inputs)
     if args.out_times is not None:
         qio.check_output_path(args.out_times, force=args.force, inputs=inputs + [args.output])
@@ -105,8 +110,8 @@ def write_output(args, fmt: str, n: int, passes: Callable[[], Iterable[Any]], *,
 def cmd_convert(args) -> int:
     started = time.perf_counter()
     inputs = [args.input] + ([args.kitti_times] if args.kitti_times else [])
-    fmt = output_format(args, inputs)
     src = open_input(args, args.input)
+    fmt = output_format(args, inputs, src.format)
     check_positions(fmt, src.has_positions, os.path.basename(args.input))
     progress = cli._Progress(src.size, cli._progress_enabled(args), "bytes read")
     try:

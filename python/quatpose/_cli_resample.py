@@ -86,13 +86,15 @@ class _Clock:
         while t0 + count / rate <= end:
             count += 1
 
-        def times(k0: int, k1: int) -> np.ndarray:
-            return t0 + np.arange(k0, k1, dtype=np.float64) / rate
-
         def times_ns(k0: int, k1: int) -> np.ndarray:
             return ns0 + np.rint(np.arange(k0, k1, dtype=np.float64) * 1e9 / rate).astype(np.int64)
 
-        last = t0 + (count - 1) / rate if count else t0
+        def times(k0: int, k1: int) -> np.ndarray:
+            if ns0 is not None:  # the seconds of the nanoseconds written, so OUT reads back as sampled
+                return tf._seconds(times_ns(k0, k1))
+            return t0 + np.arange(k0, k1, dtype=np.float64) / rate
+
+        last = float(times(count - 1, count)[0]) if count else t0
         return cls(count, times, None if ns0 is None else times_ns, t0, last)
 
     @classmethod
@@ -157,9 +159,9 @@ def cmd_resample(args) -> int:
         raise cli._UsageError("--start and --end go with --rate")
     clock_file = args.times or args.like
     inputs = [args.input] + [f for f in (clock_file, args.kitti_times) if f]
-    fmt = conv.output_format(args, inputs)
     in_name = os.path.basename(args.input)
     src = conv.open_input(args, args.input)
+    fmt = conv.output_format(args, inputs, src.format)
     conv.check_positions(fmt, src.has_positions, in_name)
     reading = cli._Progress(src.size, cli._progress_enabled(args), f"bytes of {in_name} read")
     try:

@@ -297,34 +297,31 @@ def _data_lines(block: bytes, first_line: int) -> list[int]:
     return [first_line + i for i, raw in enumerate(block.split(b"\n")) if raw.split(b"#", 1)[0].strip()]
 
 
-def _fixed_point(block: bytes, ncols: int, delimiter: str | None, integer_column: int | None
-                 ) -> tuple[np.ndarray, np.ndarray] | None:
-    """(digits as integers (n, ncols) int64, digits after the point (n, ncols)) of a block of plain decimals,
-    or None when a field is anything else (exponent, nan, more than 15-16 digits, comment): parse it as floats.
-    The integer column may hold any int64.
+def _separators(b: np.ndarray, delimiter: str | None) -> np.ndarray:
+    return b <= 32 if delimiter is None else (b <= 32) | (b == ord(delimiter))
 
-    The point is dropped and the digits parsed as integers by np.loadtxt (4-5x faster than its float
-    parsing); each field's digits after the point are counted from the positions of the points and
-    the field ends in the bytes.  With fewer than 2^53 as digits and at most 22 decimals,
-    digits / 10^decimals is one correctly rounded division: exactly Python's float(field)."""
-    if b"#" in block:
-        return None
-    b = np.frombuffer(block, np.uint8)
-    sep = b <= 32 if delimiter is None else (b <= 32) | (b == ord(delimiter))
+
+def _integer_fields(text: bytes, width: int, delimiter: str | None, decimal: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """(digits (n, width) int64, digits after the point (n, width), field starts and ends (n * width,)) of lines of
+    ``width`` integer fields, each with at most one point where ``decimal`` (width,) says; None otherwise.
+
+    The points are dropped and the digits parsed as integers by np.loadtxt (4-5x faster than its float
+    parsing); a field's digits after its point are counted from the positions of the points and of the
+    field ends in the bytes."""
+    b = np.frombuffer(text, np.uint8)
+    sep = _separators(b, delimiter)
     ends = np.flatnonzero(~sep[:-1] & sep[1:]) + 1  # blocks end with a newline
     if not len(ends):
-        return np.zeros((0, ncols), np.int64), np.zeros((0, ncols), np.intp)
+        return np.zeros((0, width), np.int64), np.zeros((0, width), np.intp), ends, ends
     try:
-        digits = np.loadtxt(_io.BytesIO(block.replace(b".", b"")), dtype=np.int64, delimiter=delimiter,
+        digits = np.loadtxt(_io.BytesIO(text.replace(b".", b"")), dtype=np.int64, delimiter=delimiter,
                             comments=None, ndmin=2, encoding="latin1")
     except (ValueError, OverflowError):
         return None
-    if digits.shape[1:] != (ncols,) or digits.size != len(ends):
+    if digits.shape[1:] != (width,) or digits.size != len(ends):
         return None
     points = np.flatnonzero(b == 46)
-    decimal = np.ones(ncols, bool)
-    if integer_column is not None:
-        decimal[integer_column] = False
     field = np.flatnonzero(np.broadcast_to(decimal, digits.shape))  # one point in each decimal field, usually
     bounds = np.concatenate([[-1], ends])  # field f: the non-separators between bounds[f] and bounds[f + 1]
     if len(field) != len(points) or not ((points > bounds[field]) & (points < bounds[field + 1])).all():
@@ -334,24 +331,59 @@ def _fixed_point(block: bytes, ncols: int, delimiter: str | None, integer_column
     decimals = np.zeros(digits.size, np.intp)
     decimals[field] = ends[field] - points - 1
     decimals = decimals.reshape(digits.shape)
-    if integer_column is not None and decimals[:, integer_column].any():
+    if decimals[:, ~decimal].any():
         return None
-    mantissas = digits[:, decimal]
-    if decimals.max(initial=0) > 22 or (mantissas >= _EXACT_INT).any() or (mantissas <= -_EXACT_INT).any():
-        return None
-    return digits, decimals
+    starts = np.flatnonzero(np.concatenate([[not sep[0]], ~sep[1:] & sep[:-1]]))
+    return digits, decimals, starts, ends
 
 
-def _fixed_point_values(block: bytes, digits: np.ndarray, decimals: np.ndarray, delimiter: str | None) -> np.ndarray:
-    values = digits / _POW10[decimals]
-    zero = digits == 0
+def _fixed_point(block: bytes, ncols: int, delimiter: str | None, integer_column: int | None
+                 ) -> tuple[np.ndarray, np.ndarray | None] | None:
+    """(values (n, ncols) float64, the integer column (n,) int64 or None) of a block of plain decimals,
+    ``-12.345`` or every field with an exponent, ``-1.234500e+01``; None for anything else (a comment,
+    nan, more than 15 significant digits, mixed forms): parse that as floats.
+
+    With m the digits as an integer (|m| < 2^53), k the digits after the point and e the exponent,
+    |e - k| <= 22, the value m * 10^(e - k) is one correctly rounded multiplication or division of
+    exact operands (Clinger's fast path): exactly Python's float(field)."""
+    if b"#" in block:
+        return None
+    exponent = b"e" in block or b"E" in block
+    if exponent and integer_column is not None:
+        return None
+    decimal = np.ones(ncols, bool)
+    if integer_column is not None:
+        decimal[integer_column] = False
+    text = block
+    if exponent:  # split "m.mmmme+xx" into the fields "m.mmmm" and "+xx"
+        split = b" " if delimiter is None else delimiter.encode()
+        text = block.replace(b"e", split).replace(b"E", split)
+        decimal = np.repeat(decimal, 2)
+        decimal[1::2] = False
+    parsed = _integer_fields(text, len(decimal), delimiter, decimal)
+    if parsed is None:
+        return None
+    digits, decimals, starts, ends = parsed
+    power = -decimals
+    if exponent:
+        marks = np.flatnonzero((np.frombuffer(block, np.uint8) | 32) == ord("e"))
+        # each e joins the two halves of one field: a mantissa ends right at it and an exponent starts after it
+        if not (np.array_equal(ends[0::2], marks) and np.array_equal(starts[1::2], marks + 1)):
+            return None
+        mantissas, power = digits[:, 0::2], digits[:, 1::2] - decimals[:, 0::2]
+        starts = starts[0::2]
+    else:
+        mantissas = digits
+    checked = mantissas[:, decimal[::2] if exponent else decimal]
+    if (np.abs(power) > 22).any() or (checked >= _EXACT_INT).any() or (checked <= -_EXACT_INT).any():
+        return None
+    scale = _POW10[np.abs(power)]
+    values = np.where(power >= 0, mantissas * scale, mantissas / scale)
+    zero = mantissas == 0
     if zero.any():  # "-0.0" is -0.0: the sign of zero from the field's first byte
-        b = np.frombuffer(block, np.uint8)
-        sep = b <= 32 if delimiter is None else (b <= 32) | (b == ord(delimiter))
-        starts = np.flatnonzero(np.concatenate([[not sep[0]], ~sep[1:] & sep[:-1]]))
-        negative = (b[starts] == 45).reshape(values.shape)
+        negative = (np.frombuffer(text, np.uint8)[starts] == 45).reshape(values.shape)
         values[zero & negative] = -0.0
-    return values
+    return values, None if integer_column is None else digits[:, integer_column].copy()
 
 
 def _loadtxt(block: bytes, dtype: Any, delimiter: str | None, **options) -> np.ndarray:
@@ -367,9 +399,7 @@ def _parse_block(layout: _Layout, block: bytes, first_line: int) -> tuple[np.nda
     ic = layout.integer_column
     fast = _fixed_point(block, layout.ncols, layout.delimiter, ic)
     if fast is not None:
-        digits, decimals = fast
-        integers = None if ic is None else digits[:, ic].copy()
-        return _fixed_point_values(block, digits, decimals, layout.delimiter), integers
+        return fast
     try:
         values = _loadtxt(block, np.float64, layout.delimiter, ndmin=2)
         if values.size and values.shape[1] != layout.ncols:
