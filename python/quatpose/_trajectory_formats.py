@@ -42,11 +42,11 @@ Formats (``format=``, else from the suffix, see :func:`trajectory_format`):
     left out, but all lines must belong to one trajectory; the ``R_ij`` and ``omega_*`` columns that
     command can add are skipped.
 
-Reading: text is parsed in blocks of :data:`BLOCK_BYTES` by NumPy.  Lines of plain decimals (no
-exponent, 15 or fewer significant digits: what trajectory tools write) take a fast path: the digits
-are read as integers by ``np.loadtxt`` and divided by the power of ten, a single correctly rounded
-division (Clinger's fast path), so the result has the same bits as Python's ``float``; other blocks
-are parsed as floats by ``np.loadtxt``.  A block NumPy refuses is read again line by line to name
+Reading: text is parsed in blocks of :data:`BLOCK_BYTES` by NumPy.  Blocks of plain decimals, or
+of fields that all have an exponent (KITTI's ``%e``), with 15 or fewer significant digits (what
+trajectory tools write) take a fast path: the digits are read as integers by ``np.loadtxt`` and
+scaled by a power of ten in one correctly rounded operation (Clinger's fast path), so the result has
+the same bits as Python's ``float``; other blocks are parsed as floats by ``np.loadtxt``.  A block NumPy refuses is read again line by line to name
 the bad line.  Every pose is checked: finite numbers, a nonzero quaternion, a valid KITTI rotation,
 and times strictly increasing (a repeated or earlier time is refused naming its line: sort the file
 or drop the repeated poses first); the message names the file and the line.  q is returned as in
@@ -125,7 +125,7 @@ class TrajectoryData(tuple):
 
     @property
     def q(self) -> np.ndarray:
-        """(N, 4) quaternions (x, y, z, w) as in the file."""
+        """(N, 4) quaternions (x, y, z, w), the file's values (EuRoC's reordered from w first)."""
         return self[1]
 
     @property
@@ -164,14 +164,15 @@ class TrajectorySource:
     def read(self, progress: Callable[[int], None] | None = None) -> TrajectoryData:
         """The whole trajectory."""
         parts = list(self.chunks(progress))
-        ns = None if not parts or parts[0].times_ns is None else np.concatenate([c.times_ns for c in parts])
         if not parts:
-            empty = np.zeros(0)
-            return TrajectoryData(empty, np.zeros((0, 4)), np.zeros((0, 3)) if self.has_positions else None,
+            return TrajectoryData(np.zeros(0), np.zeros((0, 4)), np.zeros((0, 3)) if self.has_positions else None,
                                   format=self.format)
-        p = np.concatenate([c.p for c in parts]) if self.has_positions else None
-        return TrajectoryData(np.concatenate([c.times for c in parts]), np.concatenate([c.q for c in parts]), p,
-                              times_ns=ns, format=self.format)
+
+        def joined(name: str) -> np.ndarray:
+            return np.concatenate([getattr(c, name) for c in parts])
+
+        return TrajectoryData(joined("times"), joined("q"), joined("p") if self.has_positions else None,
+                              times_ns=None if parts[0].times_ns is None else joined("times_ns"), format=self.format)
 
 
 # --------------------------------------------------------------------------- formats
@@ -303,7 +304,7 @@ def _separators(b: np.ndarray, delimiter: str | None) -> np.ndarray:
 
 def _integer_fields(text: bytes, width: int, delimiter: str | None, decimal: np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
-    """(digits (n, width) int64, digits after the point (n, width), field starts and ends (n * width,)) of lines of
+    """(digits (n, width) int64, digits after the point (n, width), separator mask, field ends) of lines of
     ``width`` integer fields, each with at most one point where ``decimal`` (width,) says; None otherwise.
 
     The points are dropped and the digits parsed as integers by np.loadtxt (4-5x faster than its float
@@ -313,7 +314,7 @@ def _integer_fields(text: bytes, width: int, delimiter: str | None, decimal: np.
     sep = _separators(b, delimiter)
     ends = np.flatnonzero(~sep[:-1] & sep[1:]) + 1  # blocks end with a newline
     if not len(ends):
-        return np.zeros((0, width), np.int64), np.zeros((0, width), np.intp), ends, ends
+        return np.zeros((0, width), np.int64), np.zeros((0, width), np.intp), sep, ends
     try:
         digits = np.loadtxt(_io.BytesIO(text.replace(b".", b"")), dtype=np.int64, delimiter=delimiter,
                             comments=None, ndmin=2, encoding="latin1")
@@ -333,8 +334,12 @@ def _integer_fields(text: bytes, width: int, delimiter: str | None, decimal: np.
     decimals = decimals.reshape(digits.shape)
     if decimals[:, ~decimal].any():
         return None
-    starts = np.flatnonzero(np.concatenate([[not sep[0]], ~sep[1:] & sep[:-1]]))
-    return digits, decimals, starts, ends
+    return digits, decimals, sep, ends
+
+
+def _starts(sep: np.ndarray) -> np.ndarray:
+    """Where the fields begin, from the separator mask."""
+    return np.flatnonzero(np.concatenate([[not sep[0]], ~sep[1:] & sep[:-1]]))
 
 
 def _fixed_point(block: bytes, ncols: int, delimiter: str | None, integer_column: int | None
@@ -363,15 +368,14 @@ def _fixed_point(block: bytes, ncols: int, delimiter: str | None, integer_column
     parsed = _integer_fields(text, len(decimal), delimiter, decimal)
     if parsed is None:
         return None
-    digits, decimals, starts, ends = parsed
+    digits, decimals, sep, ends = parsed
     power = -decimals
     if exponent:
         marks = np.flatnonzero((np.frombuffer(block, np.uint8) | 32) == ord("e"))
         # each e joins the two halves of one field: a mantissa ends right at it and an exponent starts after it
-        if not (np.array_equal(ends[0::2], marks) and np.array_equal(starts[1::2], marks + 1)):
+        if not (np.array_equal(ends[0::2], marks) and np.array_equal(_starts(sep)[1::2], marks + 1)):
             return None
         mantissas, power = digits[:, 0::2], digits[:, 1::2] - decimals[:, 0::2]
-        starts = starts[0::2]
     else:
         mantissas = digits
     checked = mantissas[:, decimal[::2] if exponent else decimal]
@@ -381,6 +385,7 @@ def _fixed_point(block: bytes, ncols: int, delimiter: str | None, integer_column
     values = np.where(power >= 0, mantissas * scale, mantissas / scale)
     zero = mantissas == 0
     if zero.any():  # "-0.0" is -0.0: the sign of zero from the field's first byte
+        starts = _starts(sep)[0::2] if exponent else _starts(sep)
         negative = (np.frombuffer(text, np.uint8)[starts] == 45).reshape(values.shape)
         values[zero & negative] = -0.0
     return values, None if integer_column is None else digits[:, integer_column].copy()
@@ -569,7 +574,7 @@ def _tum_chunks(path: str, size: int, times: Any) -> TrajectorySource:
             values, _ = _parse_block(layout, block, first)
             t, p, q = values[:, 0], values[:, 1:4], values[:, 4:8]
             checker.check(_lines_of(block, first), t, q, [(c, values[:, i]) for i, c in enumerate(TUM_COLUMNS)])
-            yield TrajectoryChunk(t.copy(), q.copy(), p.copy())
+            yield TrajectoryChunk(t, q, p)  # views of the block: read() concatenates them
 
     return _text_source(path, size, "tum", True, produce)
 
@@ -634,7 +639,7 @@ def _kitti_chunks(path: str, size: int, times: Any) -> TrajectorySource:
                        else f"is a reflection (det = {float(np.linalg.det(r[i])):.6g}), not a rotation")
                 raise _error(f"{layout.name}, {where(i)}: the rotation R {why}") from None
             done += n
-            yield TrajectoryChunk(np.array(t), q, values[:, [3, 7, 11]].copy())
+            yield TrajectoryChunk(np.array(t), q, values[:, [3, 7, 11]])
         if given is not None and done != len(given):
             raise _error(f"{layout.name} has {done} poses but {len(given)} times were given")
 
@@ -725,7 +730,7 @@ def _csv_chunks(path: str, size: int, times: Any) -> TrajectorySource:
                 if other.any():
                     raise _error(f"{name}, {where(int(np.argmax(other)))}: trajectory {ids[other][0]:g} after "
                                  f"trajectory {trajectory:g}; a trajectory file holds one trajectory")
-            t = values[:, index["t"]].copy()
+            t = values[:, index["t"]]
             q = values[:, take_q]
             p = values[:, take_p] if has_p else None
             checker.check(where, t, q, [(names[i], values[:, i]) for i in [index["t"]] + take_q + take_p])
