@@ -349,7 +349,7 @@ def test_bad_kitti_files(tmp_path):
     with pytest.raises(qio.InputError, match=r"times.txt, line 3: time 0.0 is not after the one before it, 0.0 "
                                              r"\(line 1\)"):
         qio.read_trajectory(tmp_path / "00.txt", times=tmp_path / "times.txt")
-    with pytest.raises(ValueError, match=r"`times` must be strictly increasing, but times\[1\] = 0.5 <= times\[0\] = 1.0"):
+    with pytest.raises(ValueError, match=r"`times` must be strictly increasing per trajectory, but times\[1\] = 0.5 <= times\[0\] = 1.0"):
         qio.read_trajectory(tmp_path / "00.txt", times=[1.0, 0.5])
 
 
@@ -400,7 +400,7 @@ def test_write_refuses_bad_arrays_and_keeps_existing_files(tmp_path):
     times, q, p = synthetic(5, seed=7)
     out = tmp_path / "o.tum"
     cases = [
-        ((times[::-1], q, p), r"`times` must be strictly increasing, but times\[1\] = 1305031102.205304 <= "
+        ((times[::-1], q, p), r"`times` must be strictly increasing per trajectory, but times\[1\] = 1305031102.205304 <= "
                               r"times\[0\] = 1305031102.215304\."),
         ((np.where(np.arange(5) == 2, np.nan, times), q, p), r"`times` is non-finite \(NaN or inf\) at index 2: nan\."),
         ((times, np.zeros((5, 4)), p), r"`q` has zero norm at index 0"),

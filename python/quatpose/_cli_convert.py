@@ -3,9 +3,10 @@ output that ``quatpose resample`` shares (:mod:`quatpose._cli_resample`)."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import time
-from typing import Any, Callable, Iterable, Iterator
+from typing import Any, Callable, Iterable
 
 import numpy as np
 
@@ -32,7 +33,7 @@ with the fewest digits that read back to the same float64.
 
 CONVERT_EPILOG = f"""\
 {TRAJECTORY_FORMATS}
-Text outputs are written as IN is read, chunk by chunk; an .npz output holds IN whole.
+Outputs are written as IN is read, chunk by chunk (an .npz output: once IN is read whole).
 {cli.BEHAVIOUR}
 examples:
   quatpose convert groundtruth.txt groundtruth.csv --to euroc
@@ -96,15 +97,14 @@ def check_positions(fmt: str, has_positions: bool, name: str) -> None:
         raise qio.InputError(f"{name} has no positions, which the {fmt} format needs")
 
 
-def write_output(args, fmt: str, n: int, passes: Callable[[], Iterable[Any]], *, positions: bool, dtype: Any,
-                 inputs: list[str]) -> None:
-    """Write OUT (and --out-times) atomically from ``passes()`` (see tf.write_chunks)."""
-    with qio.atomic_output(args.output, force=args.force, inputs=inputs) as f:
-        tf.write_chunks(f, fmt, n, passes, positions=positions, dtype=dtype)
-        if args.out_times is not None:
-            with qio.atomic_output(args.out_times, force=args.force, inputs=inputs + [args.output]) as g:
-                for chunk in passes():
-                    tf.write_times_file(g, np.asarray(chunk.times))
+def write_output(args, fmt: str, n: int | None, chunks: Iterable[tf.TrajectoryChunk], *, positions: bool,
+                 dtype: Any, inputs: list[str]) -> int:
+    """Write OUT (and --out-times) atomically, chunk by chunk (tf.write_chunks); the number of poses."""
+    with contextlib.ExitStack() as stack:
+        f = stack.enter_context(qio.atomic_output(args.output, force=args.force, inputs=inputs))
+        g = None if args.out_times is None else stack.enter_context(
+            qio.atomic_output(args.out_times, force=args.force, inputs=inputs + [args.output]))
+        return tf.write_chunks(f, args.output, fmt, n, chunks, positions=positions, dtype=dtype, times_file=g)
 
 
 def cmd_convert(args) -> int:
@@ -115,24 +115,12 @@ def cmd_convert(args) -> int:
     check_positions(fmt, src.has_positions, os.path.basename(args.input))
     progress = cli._Progress(src.size, cli._progress_enabled(args), "bytes read")
     try:
-        if fmt == "npz" or args.out_times is not None:  # members one after another, or a second file: IN whole
-            data = src.read()
-            n, dtype = len(data.times), data.q.dtype
-            progress.update(src.size)
-
-            def passes() -> Iterator[tf.TrajectoryChunk]:
-                for start in range(0, n, tf.WRITE_ROWS):
-                    part = slice(start, start + tf.WRITE_ROWS)
-                    yield tf.TrajectoryChunk(data.times[part], data.q[part], None if data.p is None else data.p[part],
-                                             None if data.times_ns is None else data.times_ns[part])
-
-            write_output(args, fmt, n, passes, positions=data.p is not None, dtype=dtype, inputs=inputs)
+        if fmt == "npz":  # the archive's members are sized up front: IN whole
+            data = src.read(progress.update)
+            n, dtype, chunks = len(data.times), data.q.dtype, tf.chunked(data)
         else:  # streamed: each chunk is written as it is read
-            with qio.atomic_output(args.output, force=args.force, inputs=inputs) as f:
-                writer = tf.TextTrajectoryWriter(f, fmt, positions=src.has_positions)
-                for chunk in src.chunks(progress.update):
-                    writer.write(chunk)
-                n = writer.rows
+            n, dtype, chunks = None, np.float64, src.chunks(progress.update)
+        n = write_output(args, fmt, n, chunks, positions=src.has_positions, dtype=dtype, inputs=inputs)
     finally:
         progress.close()
     if not args.quiet:

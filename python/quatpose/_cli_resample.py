@@ -5,7 +5,6 @@ import argparse
 import math
 import os
 import time
-from functools import cached_property
 from typing import Callable, Iterator
 
 import numpy as np
@@ -103,32 +102,6 @@ class _Clock:
                    float(t[0]) if len(t) else 0.0, float(t[-1]) if len(t) else 0.0)
 
 
-class _Samples:
-    """One chunk of the output: its times, and the poses computed when first asked for (an .npz output
-    writes the times, q and p one after another, so its times pass computes nothing)."""
-
-    def __init__(self, traj, times: np.ndarray, times_ns: np.ndarray | None, progress: cli._Progress):
-        self.times, self.times_ns = times, times_ns
-        self._traj, self._progress = traj, progress
-
-    def __len__(self) -> int:
-        return len(self.times)
-
-    @cached_property
-    def _poses(self):
-        poses = self._traj(self.times)
-        self._progress.update(len(self.times))
-        return poses
-
-    @property
-    def q(self) -> np.ndarray:
-        return self._poses.q[0]
-
-    @property
-    def p(self) -> np.ndarray | None:
-        return None if self._poses.p is None else self._poses.p[0]
-
-
 def _outside_error(clock: _Clock, times: np.ndarray, what: str, in_name: str, sample: np.ndarray | None) -> None:
     lo, hi = float(times[0]), float(times[-1])
     if sample is None:  # a --rate clock: its ends
@@ -197,17 +170,19 @@ def cmd_resample(args) -> int:
     traj = ip.Trajectory(data.times, data.q, data.p, method=args.method, positions=args.positions,
                          outside=args.outside, backend=args.backend)
     chunk = args.chunk or cli.TARGET_CHUNK_POSES
-    evaluations = 2 if fmt == "npz" and data.p is not None else 1  # q, then p, each with one pass of the poses
-    progress = cli._Progress(clock.n * evaluations, cli._progress_enabled(args), "poses")
+    progress = cli._Progress(clock.n, cli._progress_enabled(args), "poses")
 
-    def passes() -> Iterator[_Samples]:
+    def chunks() -> Iterator[tf.TrajectoryChunk]:
         for k0 in range(0, clock.n, chunk):
             k1 = min(clock.n, k0 + chunk)
-            yield _Samples(traj, clock.times(k0, k1), None if clock.times_ns is None else clock.times_ns(k0, k1),
-                           progress)
+            t = clock.times(k0, k1)
+            poses = traj(t)
+            progress.update(k1 - k0)
+            yield tf.TrajectoryChunk(t, poses.q[0], None if poses.p is None else poses.p[0],
+                                     None if clock.times_ns is None else clock.times_ns(k0, k1))
 
     try:
-        conv.write_output(args, fmt, clock.n, passes, positions=data.p is not None, dtype=data.q.dtype,
+        conv.write_output(args, fmt, clock.n, chunks(), positions=data.p is not None, dtype=data.q.dtype,
                           inputs=inputs)
     finally:
         progress.close()

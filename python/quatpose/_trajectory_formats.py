@@ -58,6 +58,7 @@ for float32 arrays), so a read → write → read round trip gives the same arra
 """
 from __future__ import annotations
 
+import contextlib
 import io as _io
 import os
 import warnings
@@ -600,7 +601,7 @@ def _given_times(times: Any) -> np.ndarray:
     t = v.as_numeric_array("times", times).astype(np.float64)
     if t.ndim != 1:
         raise ValueError(f"Expected `times` to have shape (N,), got {v._shape_str(t.shape)}.")
-    _check_times_array("times", t)
+    v.check_increasing_times("times", t)
     return t
 
 
@@ -798,18 +799,6 @@ def nanoseconds(times: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- writers
 
 
-def _check_times_array(name: str, t: np.ndarray) -> None:
-    bad = ~np.isfinite(t)
-    if bad.any():
-        i = int(np.argmax(bad))
-        raise ValueError(f"`{name}` is non-finite (NaN or inf) at index {i}: {float(t[i])!r}.")
-    later = ~(np.diff(t) > 0)
-    if later.any():
-        i = int(np.argmax(later)) + 1
-        raise ValueError(f"`{name}` must be strictly increasing, but {name}[{i}] = {_plain(t[i])} <= "
-                         f"{name}[{i - 1}] = {_plain(t[i - 1])}.")
-
-
 def checked_arrays(times: Any, q: Any, p: Any, times_ns: Any = None
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
     """The arrays of :func:`write_trajectory`, checked: times (N,) finite, strictly increasing; q (N, 4)
@@ -832,7 +821,7 @@ def checked_arrays(times: Any, q: Any, p: Any, times_ns: Any = None
         if bad.any():
             i = int(np.argmax(bad))
             raise ValueError(f"`p` is non-finite (NaN or inf) at index {i}: {pa[i].tolist()}.")
-    _check_times_array("times", t)
+    v.check_increasing_times("times", t)
     dtype = v.compute_dtype([q] + ([p] if p is not None else []), [qa] + ([pa] if pa is not None else []))
     qa = qa.astype(dtype, copy=False)
     _check_quaternions([("q", qa)], (n,))
@@ -843,7 +832,7 @@ def checked_arrays(times: Any, q: Any, p: Any, times_ns: Any = None
             raise ValueError(f"Expected `times_ns` to be integers of shape ({n},), got {ns.dtype} "
                              f"{v._shape_str(ns.shape)}.")
         ns = ns.astype(np.int64)
-        _check_times_array("times_ns", ns)
+        v.check_increasing_times("times_ns", ns)
         off = np.abs(_seconds(ns) - t) > 1e-6
         if off.any():
             i = int(np.argmax(off))
@@ -923,24 +912,39 @@ class TextTrajectoryWriter:
         return [steps, t, *q.T] + ([] if p is None else list(p.T))
 
 
-def write_chunks(fileobj, fmt: str, n: int, passes: Callable[[], Iterable[TrajectoryChunk]], *, positions: bool,
-                 dtype: Any) -> None:
-    """Write ``n`` poses in format ``fmt`` to ``fileobj``.  ``passes()`` yields the poses in chunks; it is
-    called once for the text formats and three times for npz (times, q, p are written one after another)."""
-    if fmt == "npz":
-        from .io import NpzStreamWriter
+def write_chunks(fileobj, path: str, fmt: str, n: int | None, chunks: Iterable[TrajectoryChunk], *,
+                 positions: bool, dtype: Any, times_file=None) -> int:
+    """Write the poses of ``chunks`` in format ``fmt`` to ``fileobj`` (the temporary file of ``path``), chunk
+    by chunk, and their times, one per line, to the binary file ``times_file`` when given; the number of
+    poses.  ``n``, their number, is needed for npz (its members are sized first), checked when given."""
+    from .io import NpzBlockWriter
 
-        with NpzStreamWriter(fileobj) as writer:
-            writer.write_array("times", np.float64, (n,), (c.times for c in passes()))
-            writer.write_array("q", dtype, (n, 4), (c.q for c in passes()))
-            if positions:
-                writer.write_array("p", dtype, (n, 3), (c.p for c in passes()))
-        return
-    writer = TextTrajectoryWriter(fileobj, fmt, positions=positions, dtype=dtype)
-    for chunk in passes():
-        writer.write(chunk)
-    if writer.rows != n:
-        raise RuntimeError(f"internal error: {writer.rows} poses written, {n} expected")
+    def each(write: Callable[[TrajectoryChunk, int], None]) -> int:
+        rows = 0
+        for chunk in chunks:
+            write(chunk, rows)
+            if times_file is not None:
+                write_times_file(times_file, np.asarray(chunk.times))
+            rows += len(chunk)
+        if n is not None and rows != n:
+            raise RuntimeError(f"internal error: {rows} poses written, {n} expected")
+        return rows
+
+    if fmt != "npz":
+        text = TextTrajectoryWriter(fileobj, fmt, positions=positions, dtype=dtype)
+        return each(lambda chunk, rows: text.write(chunk))
+    layout = {"times": (np.float64, (n,)), "q": (dtype, (n, 4))}
+    if positions:
+        layout["p"] = (dtype, (n, 3))
+    with NpzBlockWriter(path, layout) as npz:
+
+        def members(chunk: TrajectoryChunk, rows: int) -> None:
+            for key in layout:
+                npz.write(key, (rows,), getattr(chunk, key))
+
+        rows = each(members)
+        npz.finish(fileobj)
+    return rows
 
 
 def write_times_file(fileobj, times: np.ndarray) -> None:
@@ -971,14 +975,17 @@ def write_trajectory(path: str, times: Any, q: Any, p: Any, format: str | None =
     if pa is None and fmt in ("tum", "kitti", "euroc"):
         raise ValueError(f"The {fmt} format needs positions: pass `p` (N, 3).")
 
-    def passes() -> Iterator[TrajectoryChunk]:
-        for start in range(0, len(t), WRITE_ROWS):
-            part = slice(start, start + WRITE_ROWS)
-            yield TrajectoryChunk(t[part], qa[part], None if pa is None else pa[part],
-                                  None if ns is None else ns[part])
+    chunks = chunked(TrajectoryData(t, qa, pa, times_ns=ns))
+    with contextlib.ExitStack() as stack:
+        f = stack.enter_context(atomic_output(path, force=force))
+        g = None if times_file is None else stack.enter_context(atomic_output(times_file, force=force, inputs=[path]))
+        write_chunks(f, path, fmt, len(t), chunks, positions=pa is not None, dtype=qa.dtype, times_file=g)
 
-    with atomic_output(path, force=force) as f:
-        write_chunks(f, fmt, len(t), passes, positions=pa is not None, dtype=qa.dtype)
-        if times_file is not None:
-            with atomic_output(times_file, force=force, inputs=[path]) as g:
-                write_times_file(g, t)
+
+def chunked(data: TrajectoryData) -> Iterator[TrajectoryChunk]:
+    """A whole trajectory in chunks of WRITE_ROWS poses."""
+    t, q, p = data
+    for start in range(0, len(t), WRITE_ROWS):
+        part = slice(start, start + WRITE_ROWS)
+        yield TrajectoryChunk(t[part], q[part], None if p is None else p[part],
+                              None if data.times_ns is None else data.times_ns[part])

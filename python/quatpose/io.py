@@ -26,6 +26,9 @@ frame's x axis, i.e. ``frames0[i, 0, 1]``)::
     f0_xx,f0_xy,f0_xz,f0_yx,f0_yy,f0_yz,f0_zx,f0_zy,f0_zz,f1_xx,...,f1_zz[,p0_x,...,p1_z]
 
 Columns are named, so ``scalar_first`` does not change how a CSV is read.
+The text (UTF-8; lines end in ``\n``, ``\r\n`` or ``\r``) is parsed in
+blocks of whole lines by pyarrow's C++ parser; a block it refuses is parsed
+again line by line, in Python, to name the first bad line.
 
 Keyframes (``quatpose trajectory``), ``.npz``: ``times`` (K,) shared by all
 trajectories or (B, K) one row per trajectory, strictly increasing; ``q``
@@ -35,12 +38,13 @@ trajectories or (B, K) one row per trajectory, strictly increasing; ``q``
 Output formats
 --------------
 ``.npz`` (uncompressed, so it can be memory-mapped again): ``t`` (M,) (or
-(B, M) for per-trajectory times), ``q`` (N, M, 4), ``p`` (N, M, 3) when
-positions were given, ``R`` (N, M, 3, 3) rotation matrices (columns are the
+(B, M) for per-trajectory times) in float64 whatever the poses' dtype,
+``q`` (N, M, 4), ``p`` (N, M, 3) when positions were given, ``R`` (N, M, 3, 3) rotation matrices (columns are the
 rotated axes) with ``matrices=True``.  ``.csv``: one line per (pair, step):
 ``pair,step,t,q_x,q_y,q_z,q_w[,p_x,p_y,p_z][,R_00,R_01,...,R_22]``
-(``q_w`` first with ``scalar_first``; ``R_ij`` is row i, column j), written
-with round-trip precision (17 significant digits for float64, 9 for float32).
+(``q_w`` first with ``scalar_first``; ``R_ij`` is row i, column j), every
+number with the fewest digits that read back to the same value: ``t`` as
+float64, the poses in their dtype (float64 or float32).
 
 Streaming and safety
 --------------------
@@ -54,8 +58,10 @@ Streaming and safety
 * ``allow_pickle`` is never enabled: headers are parsed without unpickling
   and an array of Python objects is refused before any of its bytes are read.
 * Output goes to a temporary file in the target's folder, written chunk by
-  chunk (each ``.npz`` member as a ``.npy`` stream), and is renamed over the
-  target only when complete; on any error or interrupt the temporary file is
+  chunk, and is renamed over the target only when complete; every member of a
+  chunk is written as it is computed (for ``.npz``: into one temporary ``.npy``
+  per member next to the target, see :class:`NpzBlockWriter`, copied into the
+  archive at the end).  On any error or interrupt the temporary files are
   removed.  An existing target is kept unless ``force=True``.
 
 Every problem with a file raises :class:`InputError` (a ``ValueError``) with a
@@ -66,8 +72,10 @@ from __future__ import annotations
 import contextlib
 import csv
 import io as _io
+import math
 import os
 import secrets
+import shutil
 import struct
 import zipfile
 import zlib
@@ -87,7 +95,7 @@ __all__ = [
     "open_keyframes",
     "atomic_output",
     "check_output_path",
-    "NpzStreamWriter",
+    "NpzBlockWriter",
     "CsvPoseWriter",
     "CSV_QUATERNION_COLUMNS",
     "CSV_FRAME_COLUMNS",
@@ -475,11 +483,35 @@ def _open_pairs_npz(path: str, scalar_first: bool) -> PairSource:
     return PairSource(path, kind, int(n), dtype, has_p, chunks)
 
 
-def _open_text(path: str):
+# Text of a CSV file is parsed in blocks of about this many bytes: enough for pyarrow to spread a
+# block over its threads, little enough that a block's text and numbers stay a few MiB.
+_CSV_BLOCK_BYTES = 8 << 20
+# Rows of output formatted at a time: about 10 MiB of text at the widest (22 columns).
+_CSV_WRITE_ROWS = 1 << 15
+_UTF8_BOM = b"\xef\xbb\xbf"
+# Bytes a number starts with, and the padding (spaces, tabs) a line may put before it.
+_NUMBER_START = np.zeros(256, dtype=bool)
+_NUMBER_START[np.frombuffer(b"0123456789+-.", dtype=np.uint8)] = True
+_PADDING = np.zeros(256, dtype=bool)
+_PADDING[np.frombuffer(b" \t", dtype=np.uint8)] = True
+# Widest padding stepped over in NumPy; a line padded more is looked at on its own.
+_MAX_PADDING = 64
+
+
+def _arrow():
+    """pyarrow and its CSV module, imported on first use: only CSV files need them, and importing
+    them takes longer than the rest of quatpose's file layer."""
+    import pyarrow
+    import pyarrow.csv
+
+    return pyarrow, pyarrow.csv
+
+
+def _open_binary(path: str):
     try:
         if os.path.isdir(path):
             raise InputError(f"input is a folder, not a file: {path}")
-        return open(path, newline="", encoding="utf-8-sig")
+        return open(path, "rb")
     except FileNotFoundError:
         raise InputError(f"input file not found: {path}") from None
     except PermissionError:
@@ -488,34 +520,148 @@ def _open_text(path: str):
         raise InputError(f"cannot read {path}: {exc.strerror or exc}") from None
 
 
-def _csv_rows(path: str) -> Iterator[tuple[int, list[str]]]:
-    """(line number, fields) of the non-blank lines of a CSV file, with a clear error for bad text."""
-    name = os.path.basename(path)
-    with _open_text(path) as f:
-        reader = csv.reader(f, skipinitialspace=True)
-        while True:
-            try:
-                row = next(reader)
-            except StopIteration:
+def _normalize_line_ends(text: bytes) -> bytes:
+    if b"\r" in text:
+        return text.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+    return text
+
+
+def _text_blocks(path: str, block_bytes: int) -> Iterator[bytes]:
+    """Consecutive blocks of whole lines of a file.
+
+    ``\\r\\n`` and a lone ``\\r`` end a line as ``\\n`` does (as in Python's csv module), and all
+    three become ``\\n``; only the file's last line may lack one.  A UTF-8 byte-order mark at the
+    start is dropped.
+    """
+    with _open_binary(path) as f:
+        data = f.read(block_bytes)
+        if data.startswith(_UTF8_BOM):
+            data = data[len(_UTF8_BOM):]
+        while data:
+            more = f.read(block_bytes)
+            if not more:
+                yield _normalize_line_ends(data)
                 return
-            except UnicodeDecodeError:
-                raise InputError(f"{name}, line {reader.line_num + 1}: not UTF-8 text (is this really a CSV file?)") from None
-            except csv.Error as exc:
-                raise InputError(f"{name}, line {reader.line_num}: {_exc_text(exc)}") from None
-            if not row or all(not cell.strip() for cell in row):
+            # cut after the last line end; a final \r may be the first half of \r\n
+            cut = max(data.rfind(b"\n"), data.rfind(b"\r", 0, len(data) - 1)) + 1
+            if cut == 0:  # one line longer than a block: read on
+                data += more
                 continue
-            yield reader.line_num, row
+            yield _normalize_line_ends(data[:cut])
+            data = data[cut:] + more
+
+
+def _csv_fields(name: str, line: int, raw: bytes) -> list[str]:
+    """The fields of one line, as Python's csv module splits them."""
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise InputError(f"{name}, line {line}: not UTF-8 text (is this really a CSV file?)") from None
+    try:
+        return next(csv.reader([text], skipinitialspace=True), [])
+    except csv.Error as exc:
+        raise InputError(f"{name}, line {line}: {_exc_text(exc)}") from None
+
+
+def _is_blank(raw: bytes) -> bool:
+    """A line of nothing but whitespace and commas, skipped like an empty one."""
+    try:
+        fields = next(csv.reader([raw.decode("utf-8", "replace")]), [])
+    except csv.Error:
+        return False  # the parser names the line
+    return all(not cell.strip() for cell in fields)
+
+
+@dataclass
+class _LineBlock:
+    """The non-blank lines of one block of text: line ``numbers[i]`` is ``text[starts[i]:ends[i]]``."""
+
+    text: bytes
+    starts: np.ndarray
+    ends: np.ndarray
+    numbers: np.ndarray
+
+    def line(self, i: int) -> bytes:
+        return self.text[self.starts[i]:self.ends[i]]
+
+    def take(self, which: np.ndarray | slice) -> "_LineBlock":
+        """The lines that ``which`` (a mask or a slice of the lines) selects."""
+        return _LineBlock(self.text, self.starts[which], self.ends[which], self.numbers[which])
+
+    def joined(self) -> bytes:
+        """The lines, one per ``\\n``-separated piece (runs of consecutive lines are sliced whole)."""
+        if not len(self.numbers):
+            return b""
+        gaps = np.flatnonzero(self.starts[1:] != self.ends[:-1] + 1) + 1
+        run_starts = self.starts[np.concatenate(([0], gaps))].tolist()
+        run_ends = self.ends[np.concatenate((gaps - 1, [len(self.ends) - 1]))].tolist()
+        return b"\n".join([self.text[s:e] for s, e in zip(run_starts, run_ends)])
+
+
+def _blank_lines(text: bytes, codes: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """Which lines of a block are blank (mask).  A line whose first byte after its padding can start
+    a number is not; the few others (``nan``, a header, garbage) are looked at one by one."""
+    blank = ends == starts
+    head = starts.copy()  # first byte after the padding
+    padded = np.flatnonzero(~blank & _PADDING[codes[starts]])
+    for _ in range(_MAX_PADDING):
+        if not len(padded):
+            break
+        head[padded] += 1
+        inside = head[padded] < ends[padded]
+        padded = padded[inside][_PADDING[codes[head[padded[inside]]]]]
+    number = (head < ends) & _NUMBER_START[codes[np.minimum(head, len(codes) - 1)]]
+    for i in np.flatnonzero(~blank & ~number).tolist():
+        blank[i] = _is_blank(text[starts[i]:ends[i]])
+    return blank
+
+
+def _line_blocks(path: str) -> Iterator[_LineBlock]:
+    """The non-blank lines of a file, block by block (line numbers count every line, blank or not)."""
+    first = 1
+    for text in _text_blocks(path, _CSV_BLOCK_BYTES):
+        codes = np.frombuffer(text, dtype=np.uint8)
+        ends = np.flatnonzero(codes == ord("\n"))
+        if not text.endswith(b"\n"):
+            ends = np.append(ends, len(text))
+        starts = np.concatenate(([0], ends[:-1] + 1))
+        blank = _blank_lines(text, codes, starts, ends)
+        keep = ~blank
+        yield _LineBlock(text, starts[keep], ends[keep], first + np.flatnonzero(keep))
+        first += len(ends)
+
+
+def _other_separator(text: str, fits: Callable[[list[str]], bool]) -> str | None:
+    """The name of the separator (tabs, semicolons, spaces) that splits ``text`` into fields ``fits``
+    accepts, or None: what a line meant as CSV used instead of commas."""
+    for separator, what in (("\t", "tabs"), (";", "semicolons"), (None, "spaces")):
+        fields = text.split(separator)
+        if len(fields) > 1 and fits(fields):
+            return what
+    return None
+
+
+def _header_names(fields: list[str]) -> list[str]:
+    names = [c.strip().lower() for c in fields]
+    if names and names[0].startswith("#"):
+        names[0] = names[0].lstrip("#").strip()
+    return names
 
 
 def _csv_header(path: str, known: Sequence[str]) -> tuple[int, list[str]]:
     """The header line number and its lowercased column names."""
     name = os.path.basename(path)
-    for line, row in _csv_rows(path):
-        names = [c.strip().lower() for c in row]
-        if names and names[0].startswith("#"):
-            names[0] = names[0].lstrip("#").strip()
+    for block in _line_blocks(path):
+        if not len(block.numbers):
+            continue
+        line, raw = int(block.numbers[0]), block.line(0)
+        fields = _csv_fields(name, line, raw)
+        names = _header_names(fields)
         if not any(c in known for c in names):
-            preview = ",".join(row)[:60]
+            separator = _other_separator(raw.decode("utf-8"), lambda f: any(c in known for c in _header_names(f)))
+            if separator:
+                raise InputError(f"{name}, line {line}: columns must be separated by commas, not {separator}")
+            preview = ",".join(fields)[:60]
             raise InputError(
                 f"{name}, line {line}: expected a header line naming the columns "
                 f"(q0_x,q0_y,q0_z,q0_w,q1_x,... or f0_xx,...,f1_zz), got {preview!r}"
@@ -526,21 +672,69 @@ def _csv_header(path: str, known: Sequence[str]) -> tuple[int, list[str]]:
     raise InputError(f"{name} has no header line (only blank lines)")
 
 
-def _parse_block(name: str, rows: list[list[str]], lines: list[int], ncols: int, header: list[str]) -> np.ndarray:
-    for row, line in zip(rows, lines):
-        if len(row) != ncols:
-            raise InputError(f"{name}, line {line}: expected {ncols} fields, got {len(row)}")
-    try:
-        return np.array(rows, dtype=np.float64)
-    except ValueError:
-        pass
-    for row, line in zip(rows, lines):
-        for col, cell in zip(header, row):
+def _parse_lines(name: str, block: _LineBlock, header: list[str]) -> np.ndarray:
+    """The numbers of a block parsed line by line: slow, but it names the first line that is wrong."""
+    values = np.empty((len(block.numbers), len(header)))
+    for i, line in enumerate(block.numbers.tolist()):
+        raw = block.line(i)
+        fields = _csv_fields(name, line, raw)
+        if len(fields) != len(header):
+            separator = len(fields) == 1 and _other_separator(raw.decode("utf-8"), lambda f: len(f) == len(header))
+            if separator:
+                raise InputError(f"{name}, line {line}: columns must be separated by commas, not {separator}")
+            raise InputError(f"{name}, line {line}: expected {len(header)} fields, got {len(fields)}")
+        for j, (col, cell) in enumerate(zip(header, fields)):
             try:
-                float(cell)
+                values[i, j] = float(cell)
             except ValueError:
                 raise InputError(f"{name}, line {line}, column {col}: cannot parse {cell.strip()!r} as a number") from None
-    return np.array([[float(c) for c in row] for row in rows], dtype=np.float64)
+    return values
+
+
+def _parse_block(name: str, block: _LineBlock, header: list[str]) -> np.ndarray:
+    """The numbers of a block's lines, (lines, columns) float64, in header order.
+
+    pyarrow parses the block; where it refuses, or counts other rows than there are lines (a quoted
+    field across lines), the block is parsed again line by line, which names the bad line or, for
+    what Python's csv module and ``float`` read but pyarrow does not (a quoted number after ``, ``,
+    ``1_000``), gives the numbers.
+    """
+    pa, pcsv = _arrow()
+    try:
+        table = pcsv.read_csv(
+            pa.py_buffer(block.joined()),
+            read_options=pcsv.ReadOptions(column_names=header),
+            parse_options=pcsv.ParseOptions(delimiter=","),
+            convert_options=pcsv.ConvertOptions(column_types={c: pa.float64() for c in header}, null_values=[],
+                                                quoted_strings_can_be_null=False),
+        )
+    except pa.ArrowInvalid:
+        return _parse_lines(name, block, header)
+    if table.num_rows != len(block.numbers):
+        return _parse_lines(name, block, header)
+    values = np.empty((table.num_rows, len(header)))
+    for j in range(len(header)):
+        values[:, j] = table.column(j).to_numpy()
+    return values
+
+
+def _regroup(pieces: Iterable[tuple[np.ndarray, np.ndarray]], size: int) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """Consecutive (rows, line numbers) pieces regrouped into ``size`` rows each (the last may be fewer)."""
+    pending: list[tuple[np.ndarray, np.ndarray]] = []
+    have = 0
+    for piece in pieces:
+        pending.append(piece)
+        have += len(piece[0])
+        if have >= size:
+            values = np.concatenate([v for v, _ in pending])
+            lines = np.concatenate([ln for _, ln in pending])
+            whole = have - have % size
+            for i in range(0, whole, size):
+                yield values[i:i + size], lines[i:i + size]
+            pending = [(values[whole:], lines[whole:])]
+            have -= whole
+    if have:
+        yield np.concatenate([v for v, _ in pending]), np.concatenate([ln for _, ln in pending])
 
 
 def _open_pairs_csv(path: str) -> PairSource:
@@ -578,37 +772,29 @@ def _open_pairs_csv(path: str) -> PairSource:
     takep0 = [index[c] for c in CSV_POSITION_COLUMNS[:3]] if has_p else []
     takep1 = [index[c] for c in CSV_POSITION_COLUMNS[3:]] if has_p else []
     shape = (4,) if has_q else (3, 3)
-    n = sum(1 for _ in _csv_rows(path)) - 1
+    n = sum(int(np.count_nonzero(block.numbers > header_line)) for block in _line_blocks(path))
+
+    def parsed() -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        """(numbers, line numbers) of the data lines, block by block."""
+        left = n  # a file that grew since it was counted: the rest is ignored
+        for block in _line_blocks(path):
+            block = block.take(block.numbers > header_line).take(slice(0, left))
+            if len(block.numbers):
+                yield _parse_block(name, block, header), block.numbers
+                left -= len(block.numbers)
+            if not left:
+                return
 
     def chunks(size: int, out_dtype: np.dtype) -> Iterator[PairChunk]:
-        rows: list[list[str]] = []
-        lines: list[int] = []
         start = 0
-        count = 0
-
-        def emit() -> PairChunk:
-            block = _parse_block(name, rows, lines, len(header), header)
-            k = len(block)
-            r0 = block[:, take0].reshape((k,) + shape).astype(out_dtype)
-            r1 = block[:, take1].reshape((k,) + shape).astype(out_dtype)
-            p0 = block[:, takep0].astype(out_dtype) if has_p else None
-            p1 = block[:, takep1].astype(out_dtype) if has_p else None
-            return PairChunk(start, r0, r1, p0, p1, np.array(lines))
-
-        body = _csv_rows(path)
-        next(body)  # the header
-        for line, row in body:
-            if count == n:
-                break  # the file grew since it was counted: ignore the rest
-            rows.append(row)
-            lines.append(line)
-            count += 1
-            if len(rows) == size:
-                yield emit()
-                start += len(rows)
-                rows, lines = [], []
-        if rows:
-            yield emit()
+        for values, lines in _regroup(parsed(), size):
+            k = len(values)
+            r0 = values[:, take0].reshape((k,) + shape).astype(out_dtype, copy=False)
+            r1 = values[:, take1].reshape((k,) + shape).astype(out_dtype, copy=False)
+            p0 = values[:, takep0].astype(out_dtype, copy=False) if has_p else None
+            p1 = values[:, takep1].astype(out_dtype, copy=False) if has_p else None
+            yield PairChunk(start, r0, r1, p0, p1, lines)
+            start += k
 
     return PairSource(path, kind, n, np.dtype(np.float64), has_p, chunks)
 
@@ -633,7 +819,8 @@ class KeyframeSource:
     times: np.ndarray | None = None  # (K,) or (B, K), float64 (small: read whole and checked at open)
 
     def chunks(self, size: int, dtype: Any = None):
-        """Iterate over (start, times (K,) or (b, K), rotations (b, K, 4|3,3), positions (b, K, 3) or None)."""
+        """Iterate over (start, float64 times (K,) or (b, K), rotations (b, K, 4|3,3) and positions (b, K, 3)
+        or None in ``dtype``)."""
         return self._chunks(max(1, int(size)), np.dtype(dtype or self.file_dtype))
 
 
@@ -685,10 +872,10 @@ def open_keyframes(path: str, *, scalar_first: bool = False) -> KeyframeSource:
     reader = tm.rows()
     times = np.array(reader.read(tm.shape[0]), dtype=np.float64)
     reader.finish()
-    if not np.all(np.isfinite(times)):
-        raise InputError(f"{name}: 'times' holds NaN or inf")
-    if np.any(np.diff(times, axis=-1) <= 0):
-        raise InputError(f"{name}: 'times' must be strictly increasing along each trajectory")
+    try:
+        v.check_increasing_times("times", times)
+    except ValueError as exc:
+        raise InputError(f"{name}: {exc}") from None
     times_range = (float(np.min(times[..., 0])), float(np.max(times[..., -1])))
 
     def chunks(size: int, out_dtype: np.dtype):
@@ -700,7 +887,7 @@ def open_keyframes(path: str, *, scalar_first: bool = False) -> KeyframeSource:
                 pos = np.array(pr.read(k), dtype=out_dtype)[None] if pr else None
                 if kind == "quaternions" and scalar_first:
                     rot = to_scalar_last(rot)
-                yield 0, times.astype(out_dtype), rot, pos
+                yield 0, times, rot, pos
             else:
                 for start in range(0, b, size):
                     rot = np.array(rr.read(size), dtype=out_dtype)
@@ -708,7 +895,7 @@ def open_keyframes(path: str, *, scalar_first: bool = False) -> KeyframeSource:
                         rot = to_scalar_last(rot)
                     pos = np.array(pr.read(size), dtype=out_dtype) if pr else None
                     tt = times if shared else times[start:start + len(rot)]
-                    yield start, tt.astype(out_dtype), rot, pos
+                    yield start, tt, rot, pos
             rr.finish()
             if pr:
                 pr.finish()
@@ -743,6 +930,28 @@ def check_output_path(path: str, *, force: bool = False, inputs: Sequence[str] =
     return path
 
 
+def _create_temporary(path: str, suffix: str, flags: int = os.O_WRONLY) -> tuple[int, str]:
+    """(fd, name) of a new hidden file ``.<name of path>.<random><suffix>`` in ``path``'s folder."""
+    folder = os.path.dirname(os.path.abspath(path))
+    base = os.path.basename(path)
+    for _ in range(100):
+        candidate = os.path.join(folder, f".{base}.{secrets.token_hex(4)}{suffix}")
+        try:
+            return os.open(candidate, flags | os.O_CREAT | os.O_EXCL, 0o666), candidate
+        except FileExistsError:
+            continue
+        except PermissionError:
+            raise InputError(f"output folder is not writable: {folder}") from None
+        except OSError as exc:
+            raise InputError(f"cannot create a file in {folder}: {exc.strerror or exc}") from None
+    raise InputError(f"cannot create a temporary file in {folder}")
+
+
+def _remove(name: str) -> None:
+    with contextlib.suppress(OSError):
+        os.unlink(name)
+
+
 @contextlib.contextmanager
 def atomic_output(path: str, *, force: bool = False, inputs: Sequence[str] = ()):
     """Yield a binary file object on a temporary file next to ``path``; rename it over ``path`` on success.
@@ -752,24 +961,7 @@ def atomic_output(path: str, *, force: bool = False, inputs: Sequence[str] = ())
     the umask), not ``mkstemp``'s 0600.
     """
     path = check_output_path(path, force=force, inputs=inputs)
-    folder = os.path.dirname(os.path.abspath(path))
-    base = os.path.basename(path)
-    tmp = None
-    fd = -1
-    for _ in range(100):
-        candidate = os.path.join(folder, f".{base}.{secrets.token_hex(4)}.tmp")
-        try:
-            fd = os.open(candidate, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-        except FileExistsError:
-            continue
-        except PermissionError:
-            raise InputError(f"output folder is not writable: {folder}") from None
-        except OSError as exc:
-            raise InputError(f"cannot create a file in {folder}: {exc.strerror or exc}") from None
-        tmp = candidate
-        break
-    if tmp is None:
-        raise InputError(f"cannot create a temporary file in {folder}")
+    fd, tmp = _create_temporary(path, ".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
             fd = -1
@@ -786,8 +978,7 @@ def atomic_output(path: str, *, force: bool = False, inputs: Sequence[str] = ())
             with contextlib.suppress(OSError):
                 os.close(fd)
         if tmp is not None:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
+            _remove(tmp)
 
 
 def _npy_header(dtype: np.dtype, shape: tuple[int, ...]) -> bytes:
@@ -801,39 +992,84 @@ def _npy_header(dtype: np.dtype, shape: tuple[int, ...]) -> bytes:
     return buf.getvalue()
 
 
-class NpzStreamWriter:
-    """Write an uncompressed ``.npz`` member by member, each as a ``.npy`` stream of row chunks.
+class NpzBlockWriter:
+    """Write an uncompressed ``.npz`` whose members arrive as blocks, all members of a chunk at once.
 
-    >>> with open("out.npz", "wb") as f, NpzStreamWriter(f) as w:
-    ...     w.write_array("q", np.float64, (n, m, 4), chunks)   # doctest: +SKIP
+    Each member is a temporary ``.npy`` file next to ``path`` (``.<name>.<random>.<key>.npy.tmp``),
+    written in place block by block; :meth:`finish` copies them into the ``.npz`` (stored, so it can be
+    memory-mapped again) and removes each as soon as it is copied, :meth:`close` removes whatever is
+    left.  Plain file writes, not ``np.lib.format.open_memmap``: the dirty pages of a memory map count
+    towards the process's resident memory until the kernel writes them back, so a map grows the peak
+    RSS with the size of the output (bench/README.md, "Memory of the command line").
+
+    >>> with atomic_output("out.npz") as f, NpzBlockWriter("out.npz", {"q": (np.float64, (n, m, 4))}) as w:
+    ...     w.write("q", (row, step), block)   # doctest: +SKIP
+    ...     w.finish(f)
     """
 
-    def __init__(self, fileobj):
-        self._zf = zipfile.ZipFile(fileobj, "w", compression=zipfile.ZIP_STORED, allowZip64=True)
+    def __init__(self, path: str, members: dict[str, tuple[Any, tuple[int, ...]]]):
+        self._members: dict[str, tuple[np.dtype, tuple[int, ...], int]] = {}  # key -> dtype, shape, data offset
+        self._files: dict[str, tuple[Any, str]] = {}  # key -> (file object, temporary name)
+        self._written: dict[str, int] = {}
+        try:
+            for key, (dtype, shape) in members.items():
+                dtype, shape = np.dtype(dtype), tuple(int(s) for s in shape)
+                fd, name = _create_temporary(path, f".{key}.npy.tmp", os.O_RDWR)
+                f = os.fdopen(fd, "w+b")
+                self._files[key] = (f, name)
+                header = _npy_header(dtype, shape)
+                f.write(header)
+                self._members[key] = (dtype, shape, len(header))
+                self._written[key] = 0
+        except BaseException:
+            self.close()
+            raise
 
-    def write_array(self, key: str, dtype: Any, shape: tuple[int, ...], chunks: Iterable[np.ndarray]) -> None:
-        """Member ``key`` of ``shape``; ``chunks`` yields consecutive row blocks ``(k,) + shape[1:]``."""
-        dtype = np.dtype(dtype)
-        shape = tuple(int(s) for s in shape)
-        rows = 0
-        with self._zf.open(key + ".npy", "w", force_zip64=True) as f:
-            f.write(_npy_header(dtype, shape))
-            for chunk in chunks:
-                chunk = np.ascontiguousarray(chunk, dtype=dtype)
-                if chunk.shape[1:] != shape[1:]:
-                    raise RuntimeError(f"internal error: chunk of {key!r} has shape {chunk.shape}, expected (k,) + {shape[1:]}")
-                rows += chunk.shape[0]
-                if rows > shape[0]:
-                    raise RuntimeError(f"internal error: more rows of {key!r} than its shape {shape}")
-                if chunk.size:
-                    f.write(memoryview(chunk).cast("B"))
-        if rows != shape[0]:
-            raise RuntimeError(f"internal error: {rows} rows of {key!r} written, its shape says {shape[0]}")
+    def write(self, key: str, start: tuple[int, ...], block: np.ndarray) -> None:
+        """Member ``key``'s elements ``[start[0]:start[0] + block.shape[0], start[1]:..., ...]`` (axes
+        after ``start`` from 0) are ``block``, cast to the member's dtype."""
+        dtype, shape, data_offset = self._members[key]
+        block = np.ascontiguousarray(block, dtype=dtype)
+        first = tuple(start) + (0,) * (len(shape) - len(start))
+        if block.ndim != len(shape) or any(a + b > s for a, b, s in zip(first, block.shape, shape)):
+            raise RuntimeError(f"internal error: block {block.shape} at {first} does not fit {key!r} {shape}")
+        if block.size == 0:
+            return
+        # Runs of consecutive elements: the block's sub-arrays below the last axis it does not span fully.
+        partial = [a for a in range(len(shape)) if block.shape[a] != shape[a]]
+        split = partial[-1] if partial else 0
+        runs = block.reshape((-1,) + block.shape[split:])
+        f = self._files[key][0]
+        for i, lead in enumerate(np.ndindex(block.shape[:split])):
+            index = tuple(a + b for a, b in zip(first, lead)) + first[split:]
+            f.seek(data_offset + int(np.ravel_multi_index(index, shape)) * dtype.itemsize)
+            f.write(memoryview(runs[i]).cast("B"))
+        self._written[key] += block.size
+
+    def finish(self, fileobj) -> None:
+        """Copy every member (each must be complete) into the ``.npz`` written to ``fileobj``."""
+        for key, (_, shape, _) in self._members.items():
+            if self._written[key] != math.prod(shape):
+                raise RuntimeError(f"internal error: {self._written[key]} elements of {key!r} written, "
+                                   f"its shape {shape} holds {math.prod(shape)}")
+        with zipfile.ZipFile(fileobj, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
+            for key in self._members:
+                f, name = self._files[key]
+                with zf.open(key + ".npy", "w", force_zip64=True) as member:
+                    f.seek(0)
+                    shutil.copyfileobj(f, member, 1 << 20)
+                f.close()
+                _remove(name)
+                del self._files[key]
 
     def close(self) -> None:
-        self._zf.close()
+        for f, name in self._files.values():
+            with contextlib.suppress(OSError):
+                f.close()
+            _remove(name)
+        self._files.clear()
 
-    def __enter__(self) -> "NpzStreamWriter":
+    def __enter__(self) -> "NpzBlockWriter":
         return self
 
     def __exit__(self, *exc) -> None:
@@ -855,29 +1091,40 @@ def csv_output_columns(*, positions: bool, matrices: bool, scalar_first: bool, i
 
 
 class CsvPoseWriter:
-    """Write poses as CSV lines ``index,step,t,q...,p...,R...``, chunk by chunk."""
+    """Write poses as CSV lines ``index,step,t,q...,p...,R...``, chunk by chunk.
+
+    Every number gets the fewest significant digits that read back to the same value
+    (pyarrow's formatting, C++): the poses in ``dtype``, ``t`` as float64 whatever ``dtype``,
+    so absolute timestamps keep their digits next to float32 poses.
+    """
 
     def __init__(self, fileobj, columns: Sequence[str], dtype: Any):
-        self._f = _io.TextIOWrapper(fileobj, encoding="utf-8", newline="\n", write_through=False)
-        self._f.write(",".join(columns) + "\n")
-        digits = 9 if np.dtype(dtype) == np.float32 else 17
-        self._fmt = ["%d", "%d"] + [f"%.{digits}g"] * (len(columns) - 2)
+        self._f = fileobj
+        self._columns = list(columns)
+        self._dtype = np.dtype(dtype)
+        self._f.write((",".join(self._columns) + "\n").encode())
 
-    def write(self, first: int, t: np.ndarray, q: np.ndarray, *extra: np.ndarray | None) -> None:
-        """Rows for items ``first .. first+n-1``: ``t`` (M,) or (n, M), ``q`` (n, M, 4), extras (n, M, ...)."""
+    def write(self, first: int, t: np.ndarray, q: np.ndarray, *extra: np.ndarray | None, first_step: int = 0) -> None:
+        """Rows for items ``first .. first+n-1``, steps ``first_step ..``: ``t`` (M,) or (n, M), ``q`` (n, M, 4),
+        extras (n, M, ...)."""
+        pa, pcsv = _arrow()
         n, m = q.shape[:2]
         if n == 0 or m == 0:
             return
-        index = np.repeat(np.arange(first, first + n, dtype=np.float64), m)
-        step = np.tile(np.arange(m, dtype=np.float64), n)
-        tt = np.broadcast_to(np.asarray(t, dtype=np.float64), (n, m)).reshape(-1)
-        parts = [index[:, None], step[:, None], tt[:, None], q.reshape(n * m, -1).astype(np.float64)]
-        parts += [e.reshape(n * m, -1).astype(np.float64) for e in extra if e is not None]
-        np.savetxt(self._f, np.concatenate(parts, axis=1), fmt=self._fmt, delimiter=",")
+        columns = [np.repeat(np.arange(first, first + n, dtype=np.int64), m),
+                   np.tile(np.arange(first_step, first_step + m, dtype=np.int64), n),
+                   np.ascontiguousarray(np.broadcast_to(np.asarray(t, np.float64), (n, m))).reshape(-1)]
+        for block in (q,) + tuple(e for e in extra if e is not None):
+            columns += list(np.ascontiguousarray(np.asarray(block, self._dtype).reshape(n * m, -1).T))
+        table = pa.table(columns, names=self._columns)
+        options = pcsv.WriteOptions(include_header=False)
+        for offset in range(0, table.num_rows, _CSV_WRITE_ROWS):
+            sink = pa.BufferOutputStream()
+            pcsv.write_csv(table.slice(offset, _CSV_WRITE_ROWS), sink, options)
+            self._f.write(sink.getvalue())
 
     def close(self) -> None:
         self._f.flush()
-        self._f.detach()
 
 
 from ._trajectory_formats import TrajectoryData, read_trajectory, write_trajectory  # noqa: E402  (trajectory files)
