@@ -209,16 +209,10 @@ def trajectory_format(path: str, format: str | None = None, *, writing: bool = F
 
 
 def _open_binary(path: str):
-    try:
-        if os.path.isdir(path):
-            raise _error(f"input is a folder, not a file: {path}")
-        return open(path, "rb")
-    except FileNotFoundError:
-        raise _error(f"input file not found: {path}") from None
-    except PermissionError:
-        raise _error(f"cannot read {path}: permission denied") from None
-    except OSError as exc:
-        raise _error(f"cannot read {path}: {exc.strerror or exc}") from None
+    """The file opened for reading, or InputError saying why not (quatpose.io's, imported when needed)."""
+    from .io import _open_binary
+
+    return _open_binary(path)
 
 
 def _decoded(raw: bytes) -> str:
