@@ -164,7 +164,16 @@ def test_resample_a_euroc_input_at_a_rate_gives_whole_nanoseconds(tmp_path, caps
     assert got.format == "euroc"  # a .csv OUT of a EuRoC IN is EuRoC
     k = np.arange(len(got.times))
     np.testing.assert_array_equal(got.times_ns, gt.times_ns[0] + np.rint(k * 1e9 / 400).astype(np.int64))
-    assert got.times_ns[-1] <= gt.times_ns[-1]
+    assert got.times_ns[-1] <= gt.times_ns[-1] < got.times_ns[-1] + 2_500_000
+    # IN on an exact 200 Hz grid, at 200 Hz: the same nanoseconds, the last one included (counting the clock
+    # in float64 seconds dropped it for 27 of these 40 poses)
+    lines = open(tmp_path / "data.csv").read().splitlines()[:28]
+    grid = 1403636579758555392 + 5_000_000 * np.arange(len(lines) - 1)
+    with open(tmp_path / "grid.csv", "w") as f:
+        f.write("\n".join([lines[0]] + [f"{t}," + x.split(",", 1)[1] for t, x in zip(grid, lines[1:])]) + "\n")
+    rc, _, err = run(capsys, "resample", tmp_path / "grid.csv", "-o", tmp_path / "same.csv", "--rate", 200, "--quiet")
+    assert rc == 0, err
+    np.testing.assert_array_equal(qio.read_trajectory(tmp_path / "same.csv").times_ns, grid)
 
 
 def test_resample_to_npz_in_chunks_equals_one_chunk(tmp_path, capsys):

@@ -78,23 +78,28 @@ class _Clock:
         self.n, self.times, self.times_ns, self.first, self.last = n, times, times_ns, first, last
 
     @classmethod
-    def rate(cls, rate: float, t0: float, end: float, ns0: int | None) -> "_Clock":
-        count = math.floor((end - t0) * rate) + 1 if end >= t0 else 0
-        while count > 0 and t0 + (count - 1) / rate > end:  # the rounding of (end - t0) * rate, either way
-            count -= 1
-        while t0 + count / rate <= end:
-            count += 1
+    def rate(cls, rate: float, t0: float, end: float, ns: tuple[int, int] | None) -> "_Clock":
+        """t0 + k / rate while <= end; with ``ns`` = (first, last) nanoseconds, first + round(k * 1e9 / rate)
+        while <= last, sampled at those nanoseconds' seconds (so OUT reads back as it was sampled)."""
 
         def times_ns(k0: int, k1: int) -> np.ndarray:
-            return ns0 + np.rint(np.arange(k0, k1, dtype=np.float64) * 1e9 / rate).astype(np.int64)
+            return ns[0] + np.rint(np.arange(k0, k1, dtype=np.float64) * 1e9 / rate).astype(np.int64)
 
         def times(k0: int, k1: int) -> np.ndarray:
-            if ns0 is not None:  # the seconds of the nanoseconds written, so OUT reads back as sampled
+            if ns is not None:
                 return tf._seconds(times_ns(k0, k1))
             return t0 + np.arange(k0, k1, dtype=np.float64) / rate
 
+        def within(k: int) -> bool:
+            return bool(times_ns(k, k + 1)[0] <= ns[1]) if ns is not None else t0 + k / rate <= end
+
+        count = math.floor((end - t0) * rate) + 1 if end >= t0 else 0
+        while count > 0 and not within(count - 1):  # the rounding of (end - t0) * rate, either way
+            count -= 1
+        while within(count):
+            count += 1
         last = float(times(count - 1, count)[0]) if count else t0
-        return cls(count, times, None if ns0 is None else times_ns, t0, last)
+        return cls(count, times, None if ns is None else times_ns, t0, last)
 
     @classmethod
     def given(cls, t: np.ndarray, ns: np.ndarray | None) -> "_Clock":
@@ -147,8 +152,11 @@ def cmd_resample(args) -> int:
     if args.rate is not None:
         start = data.times[0] if args.start is None else args.start
         end = data.times[-1] if args.end is None else args.end
-        ns0 = int(data.times_ns[0]) if data.times_ns is not None and args.start is None else None
-        clock = _Clock.rate(args.rate, float(start), float(end), ns0)
+        ns = None
+        if data.times_ns is not None and args.start is None:  # a EuRoC IN: a clock of whole nanoseconds
+            last = data.times_ns[-1] if args.end is None else tf.nanoseconds(np.array([end]))[0]
+            ns = (int(data.times_ns[0]), int(last))
+        clock = _Clock.rate(args.rate, float(start), float(end), ns)
         if clock.n == 0:
             raise cli._UsageError(f"--end {end!r} is before the clock's start {float(start)!r}")
         what, sample = f"--rate {args.rate:g}", None
