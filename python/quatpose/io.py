@@ -1125,3 +1125,7 @@ class CsvPoseWriter:
 
     def close(self) -> None:
         self._f.flush()
+
+
+from ._trajectory_formats import TrajectoryData, read_trajectory, write_trajectory  # noqa: E402  (trajectory files)
+__all__ += ["TrajectoryData", "read_trajectory", "write_trajectory"]

@@ -23,6 +23,7 @@ from ._help import (BACKENDS_EPILOG, BENCH_EPILOG, COMPARE_EPILOG, COMPARE_PNG, 
 from ._options import DEFAULT_STEPS, _positive_int, _steps_int
 from ._output import TARGET_CHUNK_POSES
 from ._progress import _progress_clear
+from . import convert, resample
 from .backends import cmd_backends
 from .compare import cmd_compare
 from .demo import cmd_demo
@@ -105,6 +106,8 @@ def build_parser() -> argparse.ArgumentParser:
     output_options(p, f"samples per chunk (default {TARGET_CHUNK_POSES:,}): whole trajectories while they fit, "
                       "else slices of one trajectory's samples")
     p.set_defaults(func=cmd_trajectory)
+    resample.add_command(add)  # the trajectory-file commands declare their own options
+    convert.add_command(add)
 
     p = add("demo", "The lecture's example, a million-pose benchmark checked against the reference, pictures.",
             DEMO_EPILOG)

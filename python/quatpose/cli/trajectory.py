@@ -61,7 +61,8 @@ def cmd_trajectory(args) -> int:
 
             try:
                 q = ip.from_frames(rot, backend=args.backend) if src.kind == "frames" else rot
-                traj = ip.Trajectory(times, q, pos, method=args.method, positions=args.positions, backend=args.backend)
+                traj = ip.Trajectory(times, q, pos, method=args.method, positions=args.positions, outside="clamp",
+                                     backend=args.backend)
             except ValueError as exc:
                 raise refusal(exc) from None
             for first_step, stop in _sample_slices(m, args):
