@@ -51,6 +51,13 @@ Streaming and safety
   member is checked as it is read, so a corrupted file is refused even where
   the damage falls inside the numbers.  A CSV file is read twice: once to
   count its lines, once to parse them.
+* Nothing in an ``.npz`` is trusted before it is checked: the zip
+  directory's offsets and sizes against the file (every entry inside the
+  archive, named once, not overlapping another, its local header agreeing),
+  each ``.npy`` header parsed as a literal by a parser of its own (never
+  evaluated; at most 10,000 bytes and 8 levels deep), its shape and dtype
+  against the member's size.  Stored and deflated members are read (what
+  ``numpy.savez`` and ``numpy.savez_compressed`` write).
 * ``allow_pickle`` is never enabled: headers are parsed without unpickling
   and an array of Python objects is refused before any of its bytes are read.
 * Output goes to a temporary file in the target's folder, written chunk by
@@ -66,7 +73,9 @@ from __future__ import annotations
 import contextlib
 import csv
 import io as _io
+import math
 import os
+import re
 import secrets
 import struct
 import zipfile
@@ -125,6 +134,15 @@ def to_scalar_first(q: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(q[..., _SCALAR_FIRST])
 
 
+def _size_text(size: int) -> str:
+    """``7.28 TiB``: a byte count in binary units, as NumPy's MemoryError says it."""
+    for unit in ("bytes", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if size < 1024 or unit == "PiB":
+            number = f"{size:.3g}" if size < 1000 else f"{size:,.0f}"
+            return f"{size:,} bytes" if unit == "bytes" else f"{number} {unit}"
+        size /= 1024
+
+
 def _exc_text(exc: BaseException) -> str:
     text = str(exc).strip().splitlines()
     return text[0] if text else type(exc).__name__
@@ -150,10 +168,24 @@ def _check_real_dtype(label: str, dtype: np.dtype) -> None:
 
 # --------------------------------------------------------------------------- npz members
 
+# A .npz is trusted only as far as it was checked: the zip directory's offsets and sizes against the
+# file and each other, every entry's local header, each .npy header (parsed as a literal, never
+# evaluated), the claimed sizes against the header's shape and dtype, and every byte against the CRC-32.
+_NPY_MAGIC = b"\x93NUMPY"
+_NPY_HEADER_LIMIT = 10000  # bytes; numpy's own limit for loading an untrusted header
+_NPY_NESTING_LIMIT = 8  # a real header nests 2 deep (the dict and its shape tuple)
+_DEFLATE_MAX_RATIO = 1032  # deflate cannot expand its input more than about this
+_LOCAL_HEADER = struct.Struct("<4s22xHH")  # signature, 22 bytes we take from the directory, name and extra lengths
+_READ_BLOCK = 1 << 20
+
+
+def _member_label(path: str, entry: str) -> str:
+    return f"{os.path.basename(path)}: member {entry!r}"
+
 
 @dataclass
 class _Member:
-    """One array of an ``.npz``: its header, and how to read its rows without unpickling."""
+    """One array of an ``.npz``: its checked header, where its bytes are, how to read its rows without unpickling."""
 
     path: str
     key: str
@@ -162,51 +194,95 @@ class _Member:
     dtype: np.dtype
     fortran: bool
     header_bytes: bytes  # .npy magic + header, for the CRC
-    data_offset: int | None  # absolute offset of the data in the file when stored uncompressed
+    zip_offset: int  # where the entry's stored or deflated bytes start in the file
+    data_offset: int | None  # absolute offset of the array data in the file when stored uncompressed
 
     @property
     def label(self) -> str:
-        return f"array '{self.key}' of {os.path.basename(self.path)}"
+        return _member_label(self.path, self.info.filename)
 
     def rows(self) -> "_RowReader":
         return _RowReader(self)
 
 
+class _Inflater:
+    """The decompressed bytes of one deflated entry, in order, at most what each read asks for in memory."""
+
+    def __init__(self, path: str, offset: int, size: int, label: str):
+        self._label = label
+        self._file = open(path, "rb")
+        self._file.seek(offset)
+        self._left = size  # compressed bytes not read from the file yet
+        self._z = zlib.decompressobj(-zlib.MAX_WBITS)
+
+    def read(self, n: int) -> bytes:
+        """The next ``n`` bytes, fewer only where the deflate stream ends; InputError for invalid data."""
+        parts: list[bytes] = []
+        have = 0
+        while have < n and not self._z.eof:
+            data = self._z.unconsumed_tail
+            try:
+                if not data and self._left:
+                    data = self._file.read(min(self._left, _READ_BLOCK))
+                    self._left = self._left - len(data) if data else 0
+                piece = self._z.decompress(data, n - have)
+            except zlib.error as exc:
+                raise InputError(f"{self._label} is corrupted: its deflate data is invalid ({_exc_text(exc)})") from None
+            except OSError as exc:
+                raise InputError(f"{self._label} cannot be read: {exc.strerror or exc}") from None
+            if not piece and not data:
+                break
+            parts.append(piece)
+            have += len(piece)
+        return b"".join(parts)
+
+    def ended_exactly(self) -> bool:
+        """The deflate stream is complete and ends at the entry's last compressed byte."""
+        return self._z.eof and not self._z.unused_data and not self._z.unconsumed_tail and self._left == 0
+
+    def close(self) -> None:
+        self._file.close()
+
+
 class _RowReader:
-    """Sequential reader of the rows of one member (first axis); checks the CRC at the end."""
+    """Sequential reader of the rows of one member (first axis); checks the CRC-32 at the end."""
 
     def __init__(self, member: _Member):
         self.member = member
         self.row_shape = member.shape[1:]
-        self.row_bytes = int(np.prod(self.row_shape, dtype=np.int64)) * member.dtype.itemsize
+        self.row_bytes = math.prod(self.row_shape) * member.dtype.itemsize
         self.n = member.shape[0] if member.shape else 0
         self.pos = 0
-        self._crc = zlib.crc32(member.header_bytes)
+        self._crc = 0
         self._whole: np.ndarray | None = None
-        self._stream = None
+        self._inflater: _Inflater | None = None
         self._mmap = None
-        if member.data_offset is not None:
-            if self.n * self.row_bytes > 0:
-                self._mmap = np.memmap(member.path, dtype=member.dtype, mode="r", offset=member.data_offset,
-                                       shape=member.shape, order="F" if member.fortran else "C")
-        else:
-            try:
-                zf = zipfile.ZipFile(member.path)
-                self._zip = zf
-                self._stream = zf.open(member.info)
-                self._stream.read(len(member.header_bytes))
-                if member.fortran:
-                    self._whole = self._read_array_whole()
-            except (zipfile.BadZipFile, zlib.error, EOFError, OSError) as exc:
-                self.close()
-                raise InputError(f"{member.label} cannot be read (truncated or corrupted file): {_exc_text(exc)}") from None
+        try:
+            if member.data_offset is not None:
+                self._crc = zlib.crc32(member.header_bytes)
+                if self.n * self.row_bytes > 0:
+                    self._mmap = np.memmap(member.path, dtype=member.dtype, mode="r", offset=member.data_offset,
+                                           shape=member.shape, order="F" if member.fortran else "C")
+            else:
+                self._inflater = _Inflater(member.path, member.zip_offset, member.info.compress_size, member.label)
+                self._inflate(len(member.header_bytes), "its .npy header")  # parsed already; read for the CRC
+                if member.fortran:  # rows of a Fortran-order array are not contiguous in the stream
+                    count = math.prod(member.shape)
+                    data = self._inflate(count * member.dtype.itemsize, "its data")
+                    self._whole = np.frombuffer(data, dtype=member.dtype).reshape(member.shape, order="F")
+        except InputError:
+            self.close()
+            raise
+        except (OSError, ValueError) as exc:  # the file changed since it was opened
+            self.close()
+            raise InputError(f"{member.label} cannot be read (truncated or corrupted file): {_exc_text(exc)}") from None
 
-    def _read_array_whole(self) -> np.ndarray:
-        count = int(np.prod(self.member.shape, dtype=np.int64))
-        data = self._stream.read(count * self.member.dtype.itemsize)
-        if len(data) != count * self.member.dtype.itemsize:
-            raise InputError(f"{self.member.label} is truncated")
-        return np.frombuffer(data, dtype=self.member.dtype).reshape(self.member.shape, order="F")
+    def _inflate(self, size: int, what: str) -> bytes:
+        data = self._inflater.read(size)
+        if len(data) != size:
+            raise InputError(f"{self.member.label} is corrupted: its deflate stream ends inside {what}")
+        self._crc = zlib.crc32(data, self._crc)
+        return data
 
     def read(self, count: int) -> np.ndarray:
         """The next ``count`` rows (fewer at the end) as a NumPy array (may be a read-only view)."""
@@ -214,90 +290,243 @@ class _RowReader:
         start, stop = self.pos, self.pos + count
         self.pos = stop
         m = self.member
-        try:
-            if self._whole is not None:
-                return self._whole[start:stop]
-            if self._mmap is not None:
-                block = self._mmap[start:stop]
-                if not m.fortran:
-                    self._crc = zlib.crc32(memoryview(np.ascontiguousarray(block)).cast("B"), self._crc)
-                return block
-            if self._stream is not None:
-                data = self._stream.read(count * self.row_bytes)
-                if len(data) != count * self.row_bytes:
-                    raise InputError(f"{m.label} is truncated")
-                return np.frombuffer(data, dtype=m.dtype).reshape((count,) + self.row_shape)
-            return np.zeros((count,) + self.row_shape, m.dtype)  # empty member
-        except (zipfile.BadZipFile, zlib.error, EOFError) as exc:
-            raise InputError(f"{m.label} cannot be read (corrupted file): {_exc_text(exc)}") from None
+        if self._whole is not None:
+            return self._whole[start:stop]
+        if self._mmap is not None:
+            block = self._mmap[start:stop]
+            if not m.fortran:
+                self._crc = zlib.crc32(memoryview(np.ascontiguousarray(block)).cast("B"), self._crc)
+            return block
+        if self._inflater is not None:
+            data = self._inflate(count * self.row_bytes, "its data")
+            return np.frombuffer(data, dtype=m.dtype).reshape((count,) + self.row_shape)
+        return np.zeros((count,) + self.row_shape, m.dtype)  # a member without data bytes
 
     def finish(self) -> None:
         """Check the member's CRC-32 once all rows were read; raise InputError on a mismatch."""
         m = self.member
         try:
-            if self._mmap is not None and m.fortran:
-                self._crc = zlib.crc32(memoryview(np.asfortranarray(self._mmap).reshape(-1, order="F")).cast("B"),
-                                       self._crc)
-            if self._stream is not None:
-                if self._stream.read(1):  # reading to EOF makes zipfile check the CRC
-                    raise InputError(f"{m.label} is longer than its header says (corrupted file)")
-            elif self._mmap is not None or m.data_offset is not None:
-                if (self._crc & 0xFFFFFFFF) != m.info.CRC:
-                    raise InputError(f"{m.label} is corrupted: its CRC-32 does not match the zip directory")
-        except (zipfile.BadZipFile, zlib.error, EOFError) as exc:
-            raise InputError(f"{m.label} is corrupted: {_exc_text(exc)}") from None
+            if self._inflater is not None:
+                if self._inflater.read(1):
+                    raise InputError(f"{m.label} holds more data than its .npy header says (corrupted file)")
+                if not self._inflater.ended_exactly():
+                    raise InputError(f"{m.label} is corrupted: its deflate stream does not end where the zip directory says")
+            elif self._mmap is not None and m.fortran:
+                self._crc = _crc_of_range(m.path, m.data_offset, m.info.file_size - len(m.header_bytes), self._crc)
+            if (self._crc & 0xFFFFFFFF) != m.info.CRC:
+                raise InputError(f"{m.label} is corrupted: its CRC-32 does not match the zip directory")
+        except OSError as exc:
+            raise InputError(f"{m.label} cannot be read: {_exc_text(exc)}") from None
         finally:
             self.close()
 
     def close(self) -> None:
-        for attr in ("_stream", "_zip"):
-            obj = getattr(self, attr, None)
-            if obj is not None:
-                with contextlib.suppress(Exception):
-                    obj.close()
-                setattr(self, attr, None)
+        if self._inflater is not None:
+            with contextlib.suppress(OSError):
+                self._inflater.close()
+            self._inflater = None
         self._mmap = None
 
 
-def _read_npy_header(fp, label: str) -> tuple[tuple[int, ...], bool, np.dtype, bytes]:
-    """Parse a ``.npy`` header from ``fp`` without unpickling anything."""
-    fmt = np.lib.format
-    start = fp.tell()
-    try:
-        version = fmt.read_magic(fp)
-        if version == (1, 0):
-            shape, fortran, dtype = fmt.read_array_header_1_0(fp)
-        elif version == (2, 0):
-            shape, fortran, dtype = fmt.read_array_header_2_0(fp)
-        elif version == (3, 0) and hasattr(fmt, "_read_array_header"):
-            shape, fortran, dtype = fmt._read_array_header(fp, version)
+def _crc_of_range(path: str, offset: int, size: int, crc: int) -> int:
+    """``crc`` continued over ``size`` bytes of ``path`` from ``offset``, read a block at a time."""
+    with open(path, "rb") as f:
+        f.seek(offset)
+        while size > 0:
+            block = f.read(min(size, _READ_BLOCK))
+            if not block:
+                raise OSError("the file is shorter than when it was opened")
+            crc = zlib.crc32(block, crc)
+            size -= len(block)
+    return crc
+
+
+_NPY_TOKEN = re.compile(r"""\s*(?:('[^'\\\n]*'|"[^"\\\n]*")|([+-]?\d+)L?|(True|False)|([{}()\[\]:,]))""")
+_CLOSING = {"{": "}", "(": ")", "[": "]"}
+
+
+def _npy_literal(text: str) -> Any:
+    """The literal of a ``.npy`` header: dicts, tuples, lists, strings, integers, booleans; nothing is evaluated.
+
+    ValueError saying what is wrong for anything else (names, calls, operators, escapes, deep nesting).
+    """
+    text = text.rstrip()  # the padding spaces and the newline
+    tokens: list[tuple[str, Any]] = []
+    pos = 0
+    while pos < len(text):
+        match = _NPY_TOKEN.match(text, pos)
+        if match is None:
+            pos = len(text) - len(text[pos:].lstrip())
+            raise ValueError(f"unexpected {text[pos:pos + 24]!r} at character {pos}")
+        string, number, boolean, punct = match.groups()
+        if string is not None:
+            tokens.append(("value", string[1:-1]))
+        elif number is not None:
+            if len(number) > 30:
+                raise ValueError(f"a number of {len(number)} digits at character {pos}")
+            tokens.append(("value", int(number)))
+        elif boolean is not None:
+            tokens.append(("value", boolean == "True"))
         else:
-            raise ValueError(f"unsupported .npy format version {version}")
-    except (ValueError, EOFError, SyntaxError, TypeError, OSError, zipfile.BadZipFile, zlib.error) as exc:
-        raise InputError(f"{label} is not a valid .npy array (truncated or corrupted file): {_exc_text(exc)}") from None
-    end = fp.tell()
-    fp.seek(start)
-    header = fp.read(end - start)
-    return tuple(int(s) for s in shape), bool(fortran), np.dtype(dtype), header
+            tokens.append(("punct", punct))
+        pos = match.end()
+
+    def expect(i: int, what: str) -> tuple[str, Any]:
+        if i >= len(tokens):
+            raise ValueError(f"the header ends where {what} was expected")
+        return tokens[i]
+
+    def parse(i: int, depth: int) -> tuple[Any, int]:
+        kind, token = expect(i, "a value")
+        if kind == "value":
+            return token, i + 1
+        if token not in _CLOSING:
+            raise ValueError(f"unexpected {token!r}")
+        if depth >= _NPY_NESTING_LIMIT:
+            raise ValueError(f"nested more than {_NPY_NESTING_LIMIT} deep")
+        closing, items, i = _CLOSING[token], [], i + 1
+        comma = False  # whether the last item was followed by a comma
+        while expect(i, repr(closing)) != ("punct", closing):
+            if items and not comma:
+                raise ValueError(f"expected ',' or {closing!r}, got {expect(i, '')[1]!r}")
+            item, i = parse(i, depth + 1)
+            if token == "{":
+                if expect(i, "':'") != ("punct", ":"):
+                    raise ValueError(f"expected ':' after the key {item!r}")
+                value, i = parse(i + 1, depth + 1)
+                item = (item, value)
+            items.append(item)
+            comma = expect(i, repr(closing)) == ("punct", ",")
+            i += comma
+        if token == "[":
+            return items, i + 1
+        if token == "(":
+            return (items[0] if len(items) == 1 and not comma else tuple(items)), i + 1
+        keys = [k for k, _ in items]
+        if not all(isinstance(k, str) for k in keys) or len(set(keys)) != len(keys):
+            raise ValueError(f"the dict's keys must be distinct strings, got {keys}")
+        return dict(items), i + 1
+
+    value, end = parse(0, 0)
+    if end != len(tokens):
+        raise ValueError(f"unexpected {tokens[end][1]!r} after the header's dict")
+    return value
 
 
-def _read_npy_header_bytes(stream) -> bytes:
-    """The magic and header bytes at the start of a ``.npy`` stream (only those are read)."""
-    head = stream.read(8)
-    if len(head) < 8 or head[:6] != b"\x93NUMPY":
-        return head  # _read_npy_header reports it
-    size_len = 2 if head[6] == 1 else 4
-    raw_len = stream.read(size_len)
-    if len(raw_len) < size_len:
-        return head + raw_len
-    hlen = struct.unpack("<H" if size_len == 2 else "<I", raw_len)[0]
-    if hlen > 1 << 20:
-        return head + raw_len  # absurd header length: reported as truncated/corrupted
-    return head + raw_len + stream.read(hlen)
+_NPY_VERSIONS = {(1, 0): ("<H", "latin1"), (2, 0): ("<I", "latin1"), (3, 0): ("<I", "utf-8")}
+_NPY_DESCR = re.compile(r"[<>|=]?[A-Za-z]\d*(\[\w+\])?")
+
+
+def _parse_npy_header(head: bytes, path: str, entry: str) -> tuple[tuple[int, ...], bool, np.dtype, int]:
+    """(shape, Fortran order, dtype, header length) of the ``.npy`` member ``entry`` that starts with ``head``.
+
+    ``head`` holds the whole header when there is one (the first bytes of the member, up to the
+    header limit); InputError ``bad .npy header in member ...`` for anything that is not a valid one.
+    """
+
+    def bad(why: str) -> InputError:
+        return InputError(f"{os.path.basename(path)}: bad .npy header in member {entry!r}: {why}")
+
+    if not head.startswith(_NPY_MAGIC):
+        raise bad("it does not start with the .npy magic \\x93NUMPY (corrupted file)")
+    version = tuple(head[6:8])
+    if len(version) < 2 or version not in _NPY_VERSIONS:
+        raise bad(f"unsupported .npy format version {'.'.join(map(str, version)) or 'missing'} (corrupted file?)")
+    length_format, encoding = _NPY_VERSIONS[version]
+    start = 8 + struct.calcsize(length_format)
+    if len(head) < start:
+        raise bad("the member ends inside the header (truncated or corrupted file)")
+    length = struct.unpack_from(length_format, head, 8)[0]
+    if length > _NPY_HEADER_LIMIT:
+        raise bad(f"it claims {length:,} bytes, more than the {_NPY_HEADER_LIMIT:,} a .npy header may have")
+    if start + length > len(head):
+        raise bad("the member ends inside the header (truncated or corrupted file)")
+    try:
+        header = _npy_literal(head[start:start + length].decode(encoding))
+    except UnicodeDecodeError:
+        raise bad(f"it is not {encoding} text") from None
+    except ValueError as exc:
+        raise bad(f"{exc}; expected a literal dict of 'descr', 'fortran_order' and 'shape'") from None
+    if not isinstance(header, dict) or set(header) != {"descr", "fortran_order", "shape"}:
+        got = sorted(header) if isinstance(header, dict) else type(header).__name__
+        raise bad(f"expected a dict of 'descr', 'fortran_order' and 'shape', got {got}")
+    shape, fortran, descr = header["shape"], header["fortran_order"], header["descr"]
+    if not isinstance(shape, tuple) or not all(type(s) is int for s in shape):
+        raise bad(f"'shape' must be a tuple of integers, got {shape!r}")
+    if any(s < 0 for s in shape):
+        raise bad(f"'shape' {shape} has a negative dimension")
+    if not isinstance(fortran, bool):
+        raise bad(f"'fortran_order' must be True or False, got {fortran!r}")
+    if not isinstance(descr, str):
+        raise InputError(f"{_member_label(path, entry)} has a structured dtype (named fields); "
+                         "expected real numbers (float or integer)")
+    try:
+        if not _NPY_DESCR.fullmatch(descr):
+            raise TypeError(descr)
+        dtype = np.dtype(descr)
+    except (TypeError, ValueError):
+        raise bad(f"'descr' {descr!r} is not a NumPy type string such as '<f8'") from None
+    return shape, fortran, dtype, start + length
+
+
+def _npz_member(path: str, raw, info: zipfile.ZipInfo, directory_start: int) -> _Member:
+    """The member of ``info``, its zip entry and .npy header checked against the file (no data read)."""
+    name = os.path.basename(path)
+    entry = info.filename
+    label = _member_label(path, entry)
+    if not entry.endswith(".npy"):
+        raise InputError(f"{name} holds {entry!r}, which is not a .npy array")
+    if info.flag_bits & 0x1:
+        raise InputError(f"{label} is encrypted")
+    if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
+        raise InputError(f"{label} uses zip compression method {info.compress_type}; quatpose reads stored and "
+                         "deflated members (numpy.savez, numpy.savez_compressed)")
+    if not 0 <= info.header_offset <= directory_start - _LOCAL_HEADER.size:
+        raise InputError(f"{label}: its entry offset {info.header_offset:,} is outside the archive's "
+                         f"{directory_start:,} bytes of entries (truncated or corrupted file)")
+    raw.seek(info.header_offset)
+    local = raw.read(_LOCAL_HEADER.size)
+    signature, name_size, extra_size = _LOCAL_HEADER.unpack(local.ljust(_LOCAL_HEADER.size, b"\0"))
+    if signature != b"PK\x03\x04":
+        raise InputError(f"{label}: bad zip entry header (truncated or corrupted file)")
+    local_name = raw.read(name_size)
+    if local_name != info.orig_filename.encode("utf-8" if info.flag_bits & 0x800 else "cp437"):
+        raise InputError(f"{label}: its entry header names {local_name.decode('cp437')[:40]!r} "
+                         "(corrupted or tampered archive)")
+    zip_offset = info.header_offset + _LOCAL_HEADER.size + name_size + extra_size
+    if zip_offset + info.compress_size > directory_start:
+        raise InputError(f"{label} is truncated: its {info.compress_size:,} bytes run past the archive's entries "
+                         "(truncated or corrupted file)")
+    stored = info.compress_type == zipfile.ZIP_STORED
+    if stored and info.compress_size != info.file_size:
+        raise InputError(f"{label} is corrupted: stored, yet the zip directory gives it {info.compress_size:,} "
+                         f"bytes in the file and {info.file_size:,} bytes of data")
+    if not stored and info.file_size > info.compress_size * _DEFLATE_MAX_RATIO + 1024:  # + slack for tiny ones
+        raise InputError(f"{label} is corrupted: the zip directory claims {_size_text(info.file_size)} of data "
+                         f"from {info.compress_size:,} deflated bytes, more than deflate can expand")
+    head_size = min(info.file_size, 12 + _NPY_HEADER_LIMIT)
+    if stored:
+        raw.seek(zip_offset)
+        head = raw.read(head_size)
+    else:
+        inflater = _Inflater(path, zip_offset, info.compress_size, label)
+        try:
+            head = inflater.read(head_size)
+        finally:
+            inflater.close()
+    shape, fortran, dtype, header_size = _parse_npy_header(head, path, entry)
+    _check_real_dtype(label, dtype)
+    data_size = math.prod(shape) * dtype.itemsize
+    if header_size + data_size != info.file_size:
+        raise InputError(f"{label}: its .npy header says {v._shape_str(shape)} {dtype} ({_size_text(data_size)} "
+                         f"of data), the zip directory {_size_text(info.file_size - header_size)} "
+                         "(truncated or corrupted file)")
+    return _Member(path, entry[:-4], info, shape, dtype, fortran, head[:header_size], zip_offset,
+                   zip_offset + header_size if stored else None)
 
 
 def _open_npz(path: str) -> dict[str, _Member]:
-    """The members of an ``.npz`` file, by key, headers parsed and checked (no data read)."""
+    """The members of an ``.npz`` file, by key, its directory and headers checked (no data read)."""
     name = os.path.basename(path)
     try:
         size = os.path.getsize(path)
@@ -310,54 +539,36 @@ def _open_npz(path: str) -> dict[str, _Member]:
     if size == 0:
         raise InputError(f"{name} is empty (0 bytes)")
     try:
-        zf = zipfile.ZipFile(path)
+        with zipfile.ZipFile(path) as zf:
+            infos = zf.infolist()
+            directory_start = zf.start_dir  # the entries lie before the central directory
     except PermissionError:
         raise InputError(f"cannot read {path}: permission denied") from None
-    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as exc:
+    # NotImplementedError: a directory entry claims a zip version zipfile does not know
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError, NotImplementedError) as exc:
         with open(path, "rb") as f:
             magic = f.read(6)
-        if magic == b"\x93NUMPY":
+        if magic == _NPY_MAGIC:
             raise InputError(f"{name} is a .npy file, not an .npz archive; save it with numpy.savez") from None
         raise InputError(f"{name} is not a valid .npz (zip) file: truncated or corrupted ({_exc_text(exc)})") from None
     members: dict[str, _Member] = {}
-    with zf, open(path, "rb") as raw:
-        for info in zf.infolist():
-            if info.is_dir():
-                continue
-            if not info.filename.endswith(".npy"):
-                raise InputError(f"{name} holds {info.filename!r}, which is not a .npy array")
-            key = info.filename[:-4]
-            label = f"array '{key}' of {name}"
-            if info.flag_bits & 0x1:
-                raise InputError(f"{label} is encrypted")
-            if info.compress_type == zipfile.ZIP_STORED:
-                raw.seek(info.header_offset)
-                local = raw.read(30)
-                if len(local) < 30 or local[:4] != b"PK\x03\x04":
-                    raise InputError(f"{label}: bad zip entry header (truncated or corrupted file)")
-                n_name, n_extra = struct.unpack("<HH", local[26:30])
-                member_start = info.header_offset + 30 + n_name + n_extra
-                raw.seek(member_start)
-                shape, fortran, dtype, header = _read_npy_header(raw, label)
-                data_offset: int | None = member_start + len(header)
-            else:
-                try:
-                    with zf.open(info) as stream:
-                        head = _read_npy_header_bytes(stream)
-                    shape, fortran, dtype, header = _read_npy_header(_io.BytesIO(head), label)
-                except InputError:
-                    raise
-                except (zipfile.BadZipFile, zlib.error, EOFError, OSError, NotImplementedError, RuntimeError) as exc:
-                    raise InputError(f"{label} cannot be read (truncated or corrupted file): {_exc_text(exc)}") from None
-                data_offset = None
-            _check_real_dtype(label, dtype)
-            nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
-            if len(header) + nbytes != info.file_size:
-                raise InputError(f"{label}: its size does not match its header (truncated or corrupted file)")
-            if data_offset is not None and data_offset + nbytes > size:  # stored: the data must be in the file
-                raise InputError(f"{label} is truncated")
-            members[key] = _Member(path, key, info, shape, fortran=fortran, dtype=dtype,
-                                   header_bytes=header, data_offset=data_offset)
+    extents: list[tuple[int, int, str]] = []
+    try:
+        with open(path, "rb") as raw:
+            for info in infos:
+                if info.filename.endswith("/"):  # a folder (ZipInfo.is_dir fails on an empty name)
+                    continue
+                member = _npz_member(path, raw, info, directory_start)
+                if member.key in members:
+                    raise InputError(f"{name} holds the member {info.filename!r} twice (corrupted or tampered archive)")
+                members[member.key] = member
+                extents.append((info.header_offset, member.zip_offset + info.compress_size, info.filename))
+    except OSError as exc:
+        raise InputError(f"cannot read {path}: {exc.strerror or exc}") from None
+    extents.sort()
+    for (_, end, first), (start, _, second) in zip(extents, extents[1:]):
+        if start < end:
+            raise InputError(f"{name}: members {first!r} and {second!r} overlap in the file (corrupted or tampered archive)")
     return members
 
 

@@ -1,0 +1,308 @@
+"""Hostile and corrupted input files, case by case (issue 15): the library's readers raise InputError
+naming the file and what is wrong (never OSError or another type), the command exits 2 with one line.
+
+``tests/test_mutations.py`` throws thousands of random mutations at the same readers; the cases here are
+the ones worth naming, each built exactly.  The helpers that build archives are shared with it.
+"""
+from __future__ import annotations
+
+import io
+import os
+import struct
+import zipfile
+
+import numpy as np
+import pytest
+
+import quatpose
+from quatpose import io as qio
+from quatpose.cli import main
+from quatpose.io import InputError
+
+
+def _npy(array: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.lib.format.write_array(buf, array, allow_pickle=False)
+    return buf.getvalue()
+
+
+def _npy_parts(payload: bytes) -> tuple[dict, bytes]:
+    """The header fields and the data bytes of a .npy written by NumPy."""
+    fp = io.BytesIO(payload)
+    version = np.lib.format.read_magic(fp)
+    read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+    shape, fortran, dtype = read(fp)
+    return {"shape": shape, "fortran_order": fortran, "descr": np.lib.format.dtype_to_descr(dtype)}, payload[fp.tell():]
+
+
+def _raw_npy(text: str, data: bytes, version=(1, 0), length: int | None = None) -> bytes:
+    """A .npy with header ``text`` as given (padded like NumPy's), its length field ``length`` if given."""
+    size_format = "<H" if version[0] == 1 else "<I"
+    body = text.encode("utf-8" if version[0] >= 3 else "latin1")
+    prefix = 8 + struct.calcsize(size_format)
+    body += b" " * (-(prefix + len(body) + 1) % 64) + b"\n"
+    return (b"\x93NUMPY" + bytes(version) + struct.pack(size_format, len(body) if length is None else length)
+            + body + data)
+
+
+def _zip(entries, zip64=False) -> bytes:
+    """An archive of ``entries`` [(name, bytes, method)], CRCs and sizes correct, duplicates allowed."""
+    import warnings
+
+    buf = io.BytesIO()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # zipfile warns about duplicate names, which are the point
+        with zipfile.ZipFile(buf, "w") as zf:
+            for name, payload, method in entries:
+                info = zipfile.ZipInfo(name, date_time=(2026, 12, 17, 0, 0, 0))
+                info.compress_type = method
+                with zf.open(info, "w", force_zip64=zip64) as f:
+                    f.write(payload)
+    return buf.getvalue()
+
+
+def _arrays(n=20, seed=0):
+    q0, q1 = quatpose.random(n, seed=seed), quatpose.random(n, seed=seed + 1)
+    rng = np.random.default_rng(seed)
+    return {"q0": q0, "q1": q1, "p0": rng.normal(size=(n, 3)), "p1": rng.normal(size=(n, 3))}
+
+
+def _entries(arrays, method=zipfile.ZIP_STORED, **replace):
+    """Zip entries of ``arrays``, with the raw .npy bytes of ``replace`` (key -> bytes) instead."""
+    return [(f"{k}.npy", replace.get(k, _npy(a)), method) for k, a in arrays.items()]
+
+
+def _read(path):
+    """Everything the library's pair reader yields, concatenated (InputError is what may come out)."""
+    src = qio.open_pairs(path)
+    chunks = list(src.chunks(7))
+    return {"q0": np.concatenate([c.r0 for c in chunks]), "q1": np.concatenate([c.r1 for c in chunks]),
+            "p0": np.concatenate([c.p0 for c in chunks]), "p1": np.concatenate([c.p1 for c in chunks])}
+
+
+def _refused(path) -> str:
+    with pytest.raises(InputError) as info:
+        _read(path)
+    message = str(info.value)
+    assert os.path.basename(path) in message and "\n" not in message
+    return message
+
+
+METHODS = pytest.mark.parametrize("method", [zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED], ids=["stored", "deflated"])
+
+
+# --------------------------------------------------------------------------- .npy headers
+
+
+@METHODS
+def test_a_header_holding_code_is_a_bad_header_and_nothing_runs(tmp_path, method, capsys):
+    """Used to exit 1 with `TokenError: ('EOF in multi-line statement', (2, 0))` (NumPy's header filter)."""
+    arrays = _arrays()
+    marker = tmp_path / "PWNED"
+    code = (f"{{'descr': __import__('os').system('touch {marker}'), 'fortran_order': False, 'shape': (20, 4), }}")
+    path = tmp_path / "in.npz"
+    path.write_bytes(_zip(_entries(arrays, method, q0=_raw_npy(code, _npy_parts(_npy(arrays["q0"]))[1]))))
+    assert "in.npz: bad .npy header in member 'q0.npy': unexpected \"__import__" in _refused(path)
+    assert main(["interpolate", str(path), "-o", str(tmp_path / "out.npz"), "--backend", "numpy"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("quatpose: error: in.npz: bad .npy header in member 'q0.npy'") and err.count("\n") == 1
+    assert sorted(os.listdir(tmp_path)) == ["in.npz"]
+
+
+BAD_HEADERS = {
+    "negative shape": ("{'descr': '<f8', 'fortran_order': False, 'shape': (-20, 4), }",
+                       "'shape' (-20, 4) has a negative dimension"),
+    "10^12 rows": ("{'descr': '<f8', 'fortran_order': False, 'shape': (1000000000000, 4), }",
+                   "member 'q0.npy': its .npy header says (1000000000000, 4) float64 (29.1 TiB of data), "
+                   "the zip directory 640 bytes"),
+    "shape overflowing int64": ("{'descr': '<f8', 'fortran_order': False, 'shape': (2**64, 4), }", "unexpected '**64"),
+    "2^64 + 20 rows": (f"{{'descr': '<f8', 'fortran_order': False, 'shape': ({2 ** 64 + 20}, 4), }}",
+                       f"its .npy header says ({2 ** 64 + 20}, 4)"),
+    "a list for the shape": ("{'descr': '<f8', 'fortran_order': False, 'shape': [20, 4], }",
+                             "'shape' must be a tuple of integers, got [20, 4]"),
+    "a missing key": ("{'descr': '<f8', 'shape': (20, 4), }",
+                      "expected a dict of 'descr', 'fortran_order' and 'shape', got ['descr', 'shape']"),
+    "an extra key": ("{'descr': '<f8', 'fortran_order': False, 'shape': (20, 4), 'x': 1}", "got ['descr', 'fortran"),
+    "a key twice": ("{'descr': '<f8', 'fortran_order': False, 'shape': (20, 4), 'descr': '|O'}",
+                    "the dict's keys must be distinct strings"),
+    "not a dtype": ("{'descr': 'garbage', 'fortran_order': False, 'shape': (20, 4), }",
+                    "'descr' 'garbage' is not a NumPy type string such as '<f8'"),
+    "a structured dtype": ("{'descr': [('a', '<f8'), ('b', '<f8')], 'fortran_order': False, 'shape': (20, 2), }",
+                           "member 'q0.npy' has a structured dtype (named fields)"),
+    "complex numbers": ("{'descr': '<c16', 'fortran_order': False, 'shape': (20, 2), }",
+                        "member 'q0.npy' has dtype complex128; expected real numbers"),
+    "Python objects": ("{'descr': '|O', 'fortran_order': False, 'shape': (20, 4), }", "pickled array"),
+    "nested too deep": ("{'descr': '<f8', 'fortran_order': False, 'shape': " + "(" * 30 + "1" + ",)" * 30 + "}",
+                        "nested more than 8 deep"),
+    "unterminated": ("{'descr': '<f8', 'fortran_order': False, 'shape': (20, 4", "the header ends where"),
+    "not a dict": ("[1, 2, 3]", "expected a dict of 'descr', 'fortran_order' and 'shape', got list"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_HEADERS))
+@METHODS
+def test_bad_npy_headers_name_the_member_and_the_problem(tmp_path, case, method):
+    text, words = BAD_HEADERS[case]
+    arrays = _arrays()
+    path = tmp_path / "in.npz"
+    path.write_bytes(_zip(_entries(arrays, method, q0=_raw_npy(text, _npy_parts(_npy(arrays["q0"]))[1]))))
+    message = _refused(path)
+    assert words in message, message
+
+
+@pytest.mark.parametrize("version, length, words", [
+    ((9, 9), None, "unsupported .npy format version 9.9"),
+    ((1, 0), 0xFFFF, "it claims 65,535 bytes, more than the 10,000 a .npy header may have"),
+    ((2, 0), 5000, "the member ends inside the header"),
+])
+def test_bad_npy_preambles(tmp_path, version, length, words):
+    arrays = _arrays()
+    text = "{'descr': '<f8', 'fortran_order': False, 'shape': (20, 4), }"
+    path = tmp_path / "in.npz"
+    path.write_bytes(_zip(_entries(arrays, q1=_raw_npy(text, b"", version, length))))
+    assert f"bad .npy header in member 'q1.npy': {words}" in _refused(path)
+
+
+@METHODS
+def test_headers_numpy_accepts_are_read(tmp_path, method):
+    """Python 2's `20L`, format versions 2.0 and 3.0 (UTF-8), double quotes, no trailing comma."""
+    arrays = _arrays()
+    data = {k: _npy_parts(_npy(a))[1] for k, a in arrays.items()}
+    replace = {"q0": _raw_npy("{'descr': '<f8', 'fortran_order': False, 'shape': (20L, 4L), }", data["q0"]),
+               "q1": _raw_npy('{"descr": "<f8", "fortran_order": False, "shape": (20, 4)}', data["q1"], (2, 0)),
+               "p0": _raw_npy("{'shape': (20, 3), 'fortran_order': False, 'descr': '<f8'}", data["p0"], (3, 0))}
+    path = tmp_path / "in.npz"
+    path.write_bytes(_zip(_entries(arrays, method, **replace)))
+    for key, got in _read(path).items():
+        np.testing.assert_array_equal(got, arrays[key])
+
+
+# --------------------------------------------------------------------------- zip structure
+
+
+def _end_record(data: bytes) -> int:
+    return data.rfind(b"PK\x05\x06")
+
+
+def test_a_directory_offset_past_its_place_is_an_input_error(tmp_path, capsys):
+    """The issue's 27 of 60: zipfile shifts the entry offsets negative, the reader's seek raised
+    `OSError: [Errno 22] Invalid argument` (exit 1)."""
+    np.savez(tmp_path / "in.npz", **_arrays())
+    data = bytearray((tmp_path / "in.npz").read_bytes())
+    end = _end_record(data)
+    offset = struct.unpack_from("<I", data, end + 16)[0]
+    struct.pack_into("<I", data, end + 16, offset + 100)
+    (tmp_path / "in.npz").write_bytes(bytes(data))
+    assert "in.npz: member 'q0.npy': its entry offset -100 is outside the archive" in _refused(tmp_path / "in.npz")
+    assert main(["interpolate", str(tmp_path / "in.npz"), "-o", str(tmp_path / "o.npz"), "--backend", "numpy"]) == 2
+    assert "outside the archive" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("field, offset, value, words", [
+    ("compressed size", 20, 0xFFFFFF, "is truncated: its 16,777,215 bytes run past the archive's entries"),
+    ("size", 24, 0xFFFFFF, "is corrupted: stored, yet the zip directory gives it"),
+    ("method", 10, 12, "uses zip compression method 12; quatpose reads stored and deflated members"),
+    ("flags", 8, 1, "is encrypted"),
+])
+def test_lying_directory_fields(tmp_path, field, offset, value, words):
+    np.savez(tmp_path / "in.npz", **_arrays())
+    data = bytearray((tmp_path / "in.npz").read_bytes())
+    first = data.find(b"PK\x01\x02")
+    struct.pack_into("<I" if offset in (20, 24) else "<H", data, first + offset, value)
+    (tmp_path / "in.npz").write_bytes(bytes(data))
+    assert words in _refused(tmp_path / "in.npz")
+
+
+def test_an_entry_header_naming_another_member(tmp_path):
+    np.savez(tmp_path / "in.npz", **_arrays())
+    data = bytearray((tmp_path / "in.npz").read_bytes())
+    data[data.find(b"PK\x01\x02") + 46 + 1] = ord("9")  # the directory says q9.npy
+    (tmp_path / "in.npz").write_bytes(bytes(data))
+    assert "in.npz: member 'q9.npy': its entry header names 'q0.npy'" in _refused(tmp_path / "in.npz")
+
+
+def test_deflated_size_beyond_what_deflate_can_expand(tmp_path):
+    np.savez_compressed(tmp_path / "in.npz", **_arrays())
+    data = bytearray((tmp_path / "in.npz").read_bytes())
+    struct.pack_into("<I", data, data.find(b"PK\x01\x02") + 24, 0xFFFFFFF0)
+    (tmp_path / "in.npz").write_bytes(bytes(data))
+    assert "claims 4 GiB of data from" in _refused(tmp_path / "in.npz")
+
+
+def test_duplicated_entries_are_refused(tmp_path):
+    arrays = _arrays()
+    entries = _entries(arrays)
+    entries.append(("q1.npy", _npy(-arrays["q1"]), zipfile.ZIP_DEFLATED))
+    (tmp_path / "in.npz").write_bytes(_zip(entries))
+    assert "in.npz holds the member 'q1.npy' twice" in _refused(tmp_path / "in.npz")
+
+
+def test_overlapping_entries_are_refused(tmp_path):
+    """A directory entry whose local header lies inside another entry's data (a zip bomb's trick)."""
+    arrays = _arrays()
+    archive = _zip([("q1.npy", _npy(arrays["q1"]), zipfile.ZIP_STORED)])
+    with zipfile.ZipFile(io.BytesIO(archive)) as zf:
+        twin = zf.getinfo("q1.npy")
+    inner = archive[:archive.find(b"PK\x01\x02")]  # q1's local header and data
+    carrier = _npy(np.frombuffer(inner, dtype=np.uint8))
+    path = tmp_path / "in.npz"
+    with zipfile.ZipFile(path, "w") as zf:
+        zf.writestr("q0.npy", carrier)
+        outer = zf.getinfo("q0.npy")
+        twin.header_offset = outer.header_offset + 30 + len("q0.npy") + len(carrier) - len(inner)
+        zf.filelist.append(twin)  # written into the directory when the archive closes
+    assert "in.npz: members 'q0.npy' and 'q1.npy' overlap in the file" in _refused(path)
+
+
+def test_archive_variants_zip_readers_accept_are_read(tmp_path):
+    """Data before the archive, zip64 entries, stored and deflated members mixed, a folder entry."""
+    arrays = _arrays()
+    entries = _entries(arrays)
+    entries[1] = (entries[1][0], entries[1][1], zipfile.ZIP_DEFLATED)
+    entries.insert(2, ("folder/", b"", zipfile.ZIP_STORED))
+    path = tmp_path / "in.npz"
+    path.write_bytes(b"#!/bin/sh\nexit 0\n" + _zip(entries, zip64=True))
+    for key, got in _read(path).items():
+        np.testing.assert_array_equal(got, arrays[key])
+
+
+# --------------------------------------------------------------------------- data
+
+
+@METHODS
+def test_fortran_order_members_are_checked_by_crc(tmp_path, method):
+    """Stored Fortran-order members are read strided from the map; their CRC-32 still covers every byte."""
+    arrays = {k: np.asfortranarray(a) for k, a in _arrays().items()}
+    path = tmp_path / "in.npz"
+    path.write_bytes(_zip(_entries(arrays, method)))
+    for key, got in _read(path).items():
+        np.testing.assert_array_equal(got, arrays[key])
+    data = bytearray(path.read_bytes())
+    if method == zipfile.ZIP_STORED:  # a number of q1 changed, the directory's CRC kept
+        with zipfile.ZipFile(path) as zf:
+            info = zf.getinfo("q1.npy")
+        data[info.header_offset + 30 + len("q1.npy") + info.file_size - 8] ^= 0x01
+        path.write_bytes(bytes(data))
+        assert "member 'q1.npy' is corrupted: its CRC-32 does not match the zip directory" in _refused(path)
+
+
+def test_a_deflate_stream_that_ends_early(tmp_path):
+    """The directory's sizes agree with the header, but the deflated data holds less."""
+    arrays = _arrays()
+    whole = _npy(arrays["q0"])
+    data = bytearray(_zip(_entries(arrays, zipfile.ZIP_DEFLATED, q0=whole[:-64])))
+    struct.pack_into("<I", data, data.find(b"PK\x01\x02") + 24, len(whole))
+    (tmp_path / "in.npz").write_bytes(bytes(data))
+    assert "in.npz: member 'q0.npy' is corrupted: its deflate stream ends inside its data" in _refused(
+        tmp_path / "in.npz")
+
+
+def test_file_changed_under_the_reader_is_an_input_error(tmp_path):
+    """Shortened after it was opened: the stored member's map cannot be made (was: numpy's ValueError text)."""
+    np.savez(tmp_path / "in.npz", **_arrays())
+    src = qio.open_pairs(tmp_path / "in.npz")
+    with open(tmp_path / "in.npz", "r+b") as f:
+        f.truncate(200)
+    with pytest.raises(InputError, match="in.npz: member 'q0.npy' cannot be read"):
+        list(src.chunks(7))
+
