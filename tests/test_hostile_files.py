@@ -8,7 +8,12 @@ from __future__ import annotations
 
 import io
 import os
+import re
+import resource
 import struct
+import subprocess
+import sys
+import types
 import zipfile
 
 import numpy as np
@@ -306,3 +311,111 @@ def test_file_changed_under_the_reader_is_an_input_error(tmp_path):
     with pytest.raises(InputError, match="in.npz: member 'q0.npy' cannot be read"):
         list(src.chunks(7))
 
+
+# --------------------------------------------------------------------------- requests too large for the machine
+
+
+def _request(tmp_path, command, out_name, *extra):
+    if command == "interpolate":
+        np.savez(tmp_path / "in.npz", **_arrays())
+    else:
+        np.savez(tmp_path / "in.npz", times=np.arange(6.0), q=quatpose.random((3, 6), seed=1))
+    return main([command, str(tmp_path / "in.npz"), "-o", str(tmp_path / out_name), "--backend", "numpy", *extra])
+
+
+@pytest.mark.parametrize("command, steps, out_name, size", [
+    ("interpolate", "100000", "out.npz", "108 MiB"),  # 20 pairs x 1e5 steps x (q + p) + t, float64
+    ("interpolate", "100000", "out.csv", "38.1 MiB"),  # 2 characters for each of 7 values + pair, step, t
+    ("trajectory", "1000000", "out.npz", "99.2 MiB"),  # 3 trajectories x 1e6 samples x q + t
+])
+def test_an_output_larger_than_the_free_disk_is_refused_up_front(tmp_path, capsys, monkeypatch, command, steps,
+                                                                  out_name, size):
+    """`--steps 1000000000000` used to exit 1 with `MemoryError: Unable to allocate 7.28 TiB`."""
+    monkeypatch.setattr(qio.shutil, "disk_usage", lambda folder: types.SimpleNamespace(free=20 << 20))
+    assert _request(tmp_path, command, out_name, "--steps", steps) == 2
+    err = capsys.readouterr().err.strip()
+    what = "20 pairs x 100,000 steps" if command == "interpolate" else "3 trajectories x 1,000,000 samples"
+    assert err == (f"quatpose: error: {what} would make {out_name} at least {size}, more than the 20 MiB free "
+                   f"in {tmp_path}")
+    assert sorted(os.listdir(tmp_path)) == ["in.npz"]
+
+
+@pytest.mark.parametrize("command, what, size", [
+    ("interpolate", "20 pairs x 1,000,000 steps", "68.7 MiB"),  # one pair's q + p and t, and t in float64
+    ("trajectory", "3 trajectories x 1,000,000 samples", "45.8 MiB"),  # one trajectory's q and t, t in float64
+])
+def test_a_chunk_larger_than_the_memory_is_refused_up_front(tmp_path, capsys, monkeypatch, command, what, size):
+    monkeypatch.setattr(qio, "_available_memory", lambda: 10 << 20)
+    assert _request(tmp_path, command, "out.npz", "--steps", "1000000", "--chunk", "1") == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"quatpose: error: {what} needs {size} in memory at once, more than the 10 MiB available"
+    assert sorted(os.listdir(tmp_path)) == ["in.npz"]
+
+
+def test_requests_that_fit_are_not_refused(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(qio, "_available_memory", lambda: 64 << 20)
+    monkeypatch.setattr(qio.shutil, "disk_usage", lambda folder: types.SimpleNamespace(free=64 << 20))
+    assert _request(tmp_path, "interpolate", "out.npz", "--steps", "1000") == 0, capsys.readouterr().err
+
+
+def test_available_memory_is_known_here():
+    """Linux says how much memory is available, so the check above has something to compare with."""
+    available = qio._available_memory()
+    assert available is not None and 0 < available < 1 << 50
+
+
+def test_available_memory_follows_an_address_space_limit(monkeypatch):
+    """Under `ulimit -v` the kernel's MemAvailable overstates what this process can get."""
+    import resource
+
+    with open("/proc/self/status") as f:
+        used = next(int(line.split()[1]) * 1024 for line in f if line.startswith("VmSize:"))
+    monkeypatch.setattr(resource, "getrlimit", lambda which: (used + (100 << 20), resource.RLIM_INFINITY))
+    assert 90 << 20 < qio._available_memory() <= 100 << 20
+
+
+# --------------------------------------------------------------------------- the real command
+
+
+def _command(args, folder) -> subprocess.CompletedProcess:
+    """The command in a process of its own, under a 2 GiB address-space limit: real exit codes."""
+    def limit():
+        resource.setrlimit(resource.RLIMIT_AS, (2 << 30, 2 << 30))
+
+    return subprocess.run([sys.executable, "-m", "quatpose.cli", *map(str, args)], cwd=folder, capture_output=True,
+                          text=True, timeout=60, preexec_fn=limit)
+
+
+REAL_CASES = {
+    "code in a header": ("q0", "{'descr': __import__('os').system('touch PWNED'), 'fortran_order': False, "
+                               "'shape': (20, 4), }", "bad .npy header in member 'q0.npy'"),
+    "10^12 rows claimed": ("q1", "{'descr': '<f8', 'fortran_order': False, 'shape': (1000000000000, 4), }",
+                           "member 'q1.npy': its .npy header says (1000000000000, 4)"),
+    "negative shape": ("p0", "{'descr': '<f8', 'fortran_order': False, 'shape': (-20, 3), }",
+                       "bad .npy header in member 'p0.npy': 'shape' (-20, 3) has a negative dimension"),
+}
+
+
+@pytest.mark.parametrize("case", list(REAL_CASES))
+def test_hostile_headers_through_the_real_command(tmp_path, case):
+    key, text, words = REAL_CASES[case]
+    arrays = _arrays()
+    (tmp_path / "in.npz").write_bytes(_zip(_entries(arrays, **{key: _raw_npy(text, _npy_parts(_npy(arrays[key]))[1])})))
+    done = _command(["interpolate", "in.npz", "-o", "out.npz", "--backend", "numpy"], tmp_path)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.count("\n") == 1 and words in done.stderr, done.stderr
+    assert sorted(os.listdir(tmp_path)) == ["in.npz"]
+
+
+@pytest.mark.parametrize("command", ["interpolate", "trajectory"])
+def test_the_issues_trillion_steps_through_the_real_command(tmp_path, command):
+    """`--steps 1000000000000`: exit 2 saying how large, instead of a MemoryError (exit 1)."""
+    if command == "interpolate":
+        np.savez(tmp_path / "in.npz", **_arrays())
+    else:
+        np.savez(tmp_path / "in.npz", times=np.arange(6.0), q=quatpose.random((3, 6), seed=1))
+    done = _command([command, "in.npz", "-o", "out.npz", "--steps", "1000000000000", "--backend", "numpy"], tmp_path)
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and re.search(r"would make out.npz at least [\d.]+ [TP]iB, more than", lines[0]), lines
+    assert sorted(os.listdir(tmp_path)) == ["in.npz"]

@@ -546,6 +546,20 @@ def _member(key: str, poses: Any, omega: np.ndarray | None, dtype: np.dtype, arg
     return np.asarray(poses.p if key == "p" else omega, dtype=dtype)
 
 
+def _check_fits(output: str, out_kind: str, rows: int, m: int, members: Sequence[str], dtype: np.dtype,
+                chunk_rows: int, what: str, times_rows: int = 1) -> None:
+    """Refuse up front a request whose output cannot fit on disk or whose chunk cannot fit in memory:
+    ``rows`` items (pairs, trajectories) x ``m`` poses of ``members``, ``chunk_rows`` items at once."""
+    values = sum(math.prod(_MEMBER_TRAILING[key]) for key in members)  # per pose
+    if out_kind == "npz":
+        output_bytes = (rows * values + times_rows) * m * dtype.itemsize
+    else:  # text: at least a digit and a separator per value, the index, step and t columns included
+        output_bytes = rows * m * (values + 3) * 2
+    chunk = min(rows, chunk_rows)
+    resident = (chunk * values + min(times_rows, chunk)) * m * dtype.itemsize + m * 8  # + the float64 times
+    qio.check_request_fits(output, what=what, output_bytes=output_bytes, resident_bytes=resident)
+
+
 def _replayable(produce: Callable[[], Iterator[Any]], keep: bool) -> Callable[[], Iterator[Any]]:
     """Each call is a pass over ``produce()``; with ``keep`` (one chunk) later calls replay the first pass."""
     kept: list = []
@@ -613,21 +627,20 @@ def cmd_interpolate(args) -> int:
     _check_backend_name(args.backend)
     out_kind = _output_kind(args.output)
     qio.check_output_path(args.output, force=args.force, inputs=[args.input])
-    if args.times is not None:
-        t = _times_list(args.times)
-    else:
-        t = np.linspace(0.0, 1.0, args.steps or DEFAULT_STEPS)
+    times = _times_list(args.times) if args.times is not None else None
     from ._validation import euler_sequence
 
     if args.method == "euler-lerp":
         euler_sequence(args.seq)
     src = qio.open_pairs(args.input, scalar_first=args.scalar_first)
     dtype = np.dtype(args.dtype) if args.dtype else src.file_dtype
-    t = t.astype(dtype)
-    n, m = src.n, len(t)
+    n = src.n
+    m = len(times) if times is not None else args.steps or DEFAULT_STEPS
     chunk_pairs = args.chunk or max(1, TARGET_CHUNK_POSES // m)
     backend_name, backend_desc = _backend_info(args.backend, dtype, min(n, chunk_pairs) * m)
     members = ["q"] + (["p"] if src.has_positions else []) + (["R"] if args.matrices else [])
+    _check_fits(args.output, out_kind, n, m, members, dtype, chunk_pairs, f"{n:,} pairs x {m:,} steps")
+    t = (times if times is not None else np.linspace(0.0, 1.0, m)).astype(dtype)
     single = n <= chunk_pairs
     # The .npz members are written one after another, so with several chunks each member computes them
     # again: memory stays bounded by a chunk (one chunk is kept and reused).
@@ -690,6 +703,8 @@ def cmd_trajectory(args) -> int:
     backend_name, backend_desc = _backend_info(args.backend, dtype, min(b, chunk_b) * m)
     members = ["q"] + (["p"] if src.has_positions else []) + (["R"] if args.matrices else []) \
         + (["omega"] if args.angular_velocity else [])
+    _check_fits(args.output, out_kind, b, m, members, dtype, chunk_b, f"{b:,} trajectories x {m:,} samples",
+                times_rows=b if per_traj else 1)
     single = b <= chunk_b
     # as in cmd_interpolate; per-trajectory times are one more member computed from the chunks
     passes = 1 if (out_kind == "csv" or single) else len(members) + int(per_traj)

@@ -77,6 +77,7 @@ import math
 import os
 import re
 import secrets
+import shutil
 import struct
 import zipfile
 import zlib
@@ -96,6 +97,7 @@ __all__ = [
     "open_keyframes",
     "atomic_output",
     "check_output_path",
+    "check_request_fits",
     "NpzStreamWriter",
     "CsvPoseWriter",
     "CSV_QUATERNION_COLUMNS",
@@ -952,6 +954,47 @@ def check_output_path(path: str, *, force: bool = False, inputs: Sequence[str] =
     if os.path.lexists(path) and not force:
         raise InputError(f"output exists: {path} (use --force to overwrite)")
     return path
+
+
+def check_request_fits(path: str, *, what: str, output_bytes: int, resident_bytes: int) -> None:
+    """Refuse (InputError) a request for ``what`` that cannot complete: an output of ``output_bytes``
+    beyond the free space of ``path``'s folder, or ``resident_bytes`` (what must be in memory at once)
+    beyond the memory this process can still get."""
+    folder = os.path.dirname(os.path.abspath(path))
+    try:
+        free = shutil.disk_usage(folder).free
+    except OSError as exc:
+        raise InputError(f"cannot read the free space of {folder}: {exc.strerror or exc}") from None
+    if output_bytes > free:
+        raise InputError(f"{what} would make {os.path.basename(path)} at least {_size_text(output_bytes)}, "
+                         f"more than the {_size_text(free)} free in {folder}")
+    available = _available_memory()
+    if available is not None and resident_bytes > available:
+        raise InputError(f"{what} needs {_size_text(resident_bytes)} in memory at once, more than the "
+                         f"{_size_text(available)} available")
+
+
+def _available_memory() -> int | None:
+    """Bytes of memory this process can still allocate (None where the system does not say): the
+    kernel's estimate of available memory, less under an address-space limit (``ulimit -v``)."""
+    available = None
+    with contextlib.suppress(OSError, ValueError, IndexError, StopIteration):
+        with open("/proc/meminfo") as f:
+            available = next(int(line.split()[1]) * 1024 for line in f if line.startswith("MemAvailable:"))
+    if available is None:
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            available = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    try:
+        import resource
+
+        limit = resource.getrlimit(resource.RLIMIT_AS)[0]
+        if limit != resource.RLIM_INFINITY:
+            with open("/proc/self/status") as f:
+                used = next(int(line.split()[1]) * 1024 for line in f if line.startswith("VmSize:"))
+            available = min(limit - used, available if available is not None else limit)
+    except (ImportError, OSError, ValueError, StopIteration):
+        pass
+    return available
 
 
 @contextlib.contextmanager
