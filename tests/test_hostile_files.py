@@ -157,12 +157,13 @@ def test_bad_npy_headers_name_the_member_and_the_problem(tmp_path, case, method)
 
 @pytest.mark.parametrize("version, length, words", [
     ((9, 9), None, "unsupported .npy format version 9.9"),
+    ((3, 0), None, "a Python 2 integer 20L at character 51 (only format versions 1.0 and 2.0)"),
     ((1, 0), 0xFFFF, "it claims 65,535 bytes, more than the 10,000 a .npy header may have"),
     ((2, 0), 5000, "the member ends inside the header"),
 ])
 def test_bad_npy_preambles(tmp_path, version, length, words):
     arrays = _arrays()
-    text = "{'descr': '<f8', 'fortran_order': False, 'shape': (20, 4), }"
+    text = "{'descr': '<f8', 'fortran_order': False, 'shape': (20L, 4), }"
     path = tmp_path / "in.npz"
     path.write_bytes(_zip(_entries(arrays, q1=_raw_npy(text, b"", version, length))))
     assert f"bad .npy header in member 'q1.npy': {words}" in _refused(path)
@@ -208,6 +209,7 @@ def test_a_directory_offset_past_its_place_is_an_input_error(tmp_path, capsys):
     ("size", 24, 0xFFFFFF, "is corrupted: stored, yet the zip directory gives it"),
     ("method", 10, 12, "uses zip compression method 12; quatpose reads stored and deflated members"),
     ("flags", 8, 1, "is encrypted"),
+    ("flags", 8, 0x20, "holds patch data for another file (zip flag bit 5), not an array"),
 ])
 def test_lying_directory_fields(tmp_path, field, offset, value, words):
     np.savez(tmp_path / "in.npz", **_arrays())

@@ -114,7 +114,8 @@ def seed_csv(path: Path) -> None:
 def _npz_arrays(path: Path) -> dict[str, np.ndarray]:
     """Each entry through zipfile and NumPy's .npy reader (``numpy.load`` itself refuses a zip with data
     before it, which zip readers accept)."""
-    with zipfile.ZipFile(path) as zf:
+    with zipfile.ZipFile(path) as zf, warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # NumPy's note on Python 2 headers
         return {name[:-4]: np.lib.format.read_array(zf.open(name), allow_pickle=False) for name in zf.namelist()
                 if not name.endswith("/")}
 

@@ -343,14 +343,15 @@ def _crc_of_range(path: str, offset: int, size: int, crc: int) -> int:
     return crc
 
 
-_NPY_TOKEN = re.compile(r"""\s*(?:('[^'\\\n]*'|"[^"\\\n]*")|([+-]?\d+)L?|(True|False)|([{}()\[\]:,]))""")
+_NPY_TOKEN = re.compile(r"""\s*(?:('[^'\\\n]*'|"[^"\\\n]*")|([+-]?\d+)(L?)|(True|False)|([{}()\[\]:,]))""")
 _CLOSING = {"{": "}", "(": ")", "[": "]"}
 
 
-def _npy_literal(text: str) -> Any:
+def _npy_literal(text: str, long_integers: bool) -> Any:
     """The literal of a ``.npy`` header: dicts, tuples, lists, strings, integers, booleans; nothing is evaluated.
 
-    ValueError saying what is wrong for anything else (names, calls, operators, escapes, deep nesting).
+    ``long_integers``: accept Python 2's ``20L`` (NumPy does in format versions 1.0 and 2.0).  ValueError
+    saying what is wrong for anything else (names, calls, operators, escapes, deep nesting).
     """
     text = text.rstrip()  # the padding spaces and the newline
     tokens: list[tuple[str, Any]] = []
@@ -360,10 +361,12 @@ def _npy_literal(text: str) -> Any:
         if match is None:
             pos = len(text) - len(text[pos:].lstrip())
             raise ValueError(f"unexpected {text[pos:pos + 24]!r} at character {pos}")
-        string, number, boolean, punct = match.groups()
+        string, number, long_suffix, boolean, punct = match.groups()
         if string is not None:
             tokens.append(("value", string[1:-1]))
         elif number is not None:
+            if long_suffix and not long_integers:
+                raise ValueError(f"a Python 2 integer {number}L at character {pos} (only format versions 1.0 and 2.0)")
             if len(number) > 30:
                 raise ValueError(f"a number of {len(number)} digits at character {pos}")
             tokens.append(("value", int(number)))
@@ -444,7 +447,7 @@ def _parse_npy_header(head: bytes, path: str, entry: str) -> tuple[tuple[int, ..
     if start + length > len(head):
         raise bad("the member ends inside the header (truncated or corrupted file)")
     try:
-        header = _npy_literal(head[start:start + length].decode(encoding))
+        header = _npy_literal(head[start:start + length].decode(encoding), long_integers=version < (3, 0))
     except UnicodeDecodeError:
         raise bad(f"it is not {encoding} text") from None
     except ValueError as exc:
@@ -478,8 +481,10 @@ def _npz_member(path: str, raw, info: zipfile.ZipInfo, directory_start: int) -> 
     label = _member_label(path, entry)
     if not entry.endswith(".npy"):
         raise InputError(f"{name} holds {entry!r}, which is not a .npy array")
-    if info.flag_bits & 0x1:
+    if info.flag_bits & 0x2041:  # traditional, strong, central-directory encryption
         raise InputError(f"{label} is encrypted")
+    if info.flag_bits & 0x20:
+        raise InputError(f"{label} holds patch data for another file (zip flag bit 5), not an array")
     if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
         raise InputError(f"{label} uses zip compression method {info.compress_type}; quatpose reads stored and "
                          "deflated members (numpy.savez, numpy.savez_compressed)")
