@@ -14,6 +14,7 @@ import struct
 import subprocess
 import sys
 import types
+import warnings
 import zipfile
 
 import numpy as np
@@ -52,8 +53,6 @@ def _raw_npy(text: str, data: bytes, version=(1, 0), length: int | None = None) 
 
 def _zip(entries, zip64=False) -> bytes:
     """An archive of ``entries`` [(name, bytes, method)], CRCs and sizes correct, duplicates allowed."""
-    import warnings
-
     buf = io.BytesIO()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # zipfile warns about duplicate names, which are the point
@@ -312,6 +311,28 @@ def test_file_changed_under_the_reader_is_an_input_error(tmp_path):
         f.truncate(200)
     with pytest.raises(InputError, match="in.npz: member 'q0.npy' cannot be read"):
         list(src.chunks(7))
+
+
+@pytest.mark.parametrize("case", ["signaling NaN", "beyond float32"])
+def test_casting_the_numbers_warns_nothing(tmp_path, capsys, case):
+    """A signaling NaN read as float64, or 1e300 computed in float32, used to add NumPy's
+    `RuntimeWarning: invalid value encountered in cast` to stderr before the error line."""
+    arrays = _arrays()
+    extra = []
+    if case == "signaling NaN":
+        p0 = arrays["p0"].astype(">f4")
+        p0[2, 1] = np.array([0x7FA00000], dtype=">u4").view(">f4")[0]
+        arrays["p0"], words = p0, "in.npz: p0 at pair 2 is non-finite (NaN or inf): ["
+    else:
+        arrays["q1"][3, 0], extra, words = 1e300, ["--dtype", "float32"], "in.npz: q1 at pair 3 is non-finite"
+    np.savez(tmp_path / "in.npz", **arrays)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for _ in qio.open_pairs(tmp_path / "in.npz").chunks(7, np.float32 if extra else None):
+            pass
+        rc = main(["interpolate", str(tmp_path / "in.npz"), "-o", str(tmp_path / "o.npz"), "--backend", "numpy", *extra])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.startswith(f"quatpose: error: {words}") and err.count("\n") == 1, err
 
 
 # --------------------------------------------------------------------------- requests too large for the machine

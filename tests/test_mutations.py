@@ -33,6 +33,7 @@ from __future__ import annotations
 import contextlib
 import faulthandler
 import functools
+import importlib.util
 import io
 import os
 import random
@@ -124,12 +125,14 @@ def _csv_arrays(path: Path) -> dict[str, np.ndarray]:
     """The library's reader: for CSV the "parsed input" is what it read (its parsing has its own tests)."""
     src = qio.open_pairs(path)
     chunks = list(src.chunks(1 << 20))
-    if not chunks:
-        return {}
-    key = "q" if src.kind == "quaternions" else "frames"
-    arrays = {f"{key}0": np.concatenate([c.r0 for c in chunks]), f"{key}1": np.concatenate([c.r1 for c in chunks])}
+    key, tail = ("q", (4,)) if src.kind == "quaternions" else ("frames", (3, 3))
+
+    def rows(name: str, shape: tuple[int, ...]) -> np.ndarray:
+        return np.concatenate([getattr(c, name) for c in chunks]) if chunks else np.empty((0,) + shape)
+
+    arrays = {f"{key}0": rows("r0", tail), f"{key}1": rows("r1", tail)}
     if src.has_positions:
-        arrays.update(p0=np.concatenate([c.p0 for c in chunks]), p1=np.concatenate([c.p1 for c in chunks]))
+        arrays.update(p0=rows("p0", (3,)), p1=rows("p1", (3,)))
     return arrays
 
 
@@ -578,52 +581,52 @@ def _seed(fmt: Format, folder: Path) -> Seed:
 # --------------------------------------------------------------------------- running one case
 
 
+def _bench_memory():
+    """bench/memory.py, whose peak-RSS helpers (reset VmHWM, read /proc/self/status) the cases use."""
+    spec = importlib.util.spec_from_file_location("bench_memory", Path(__file__).parents[1] / "bench" / "memory.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+MEMORY = _bench_memory()
+
+
 def _rss() -> tuple[int, int]:
     """(VmRSS, VmHWM) of this process in bytes."""
-    values = {}
-    with open("/proc/self/status") as f:
-        for line in f:
-            if line.startswith(("VmRSS:", "VmHWM:")):
-                values[line[:5]] = int(line.split()[1]) * 1024
-    return values["VmRSS"], values["VmHWM"]
+    return MEMORY._status_kib("VmRSS") * 1024, MEMORY._status_kib("VmHWM") * 1024
 
 
-def _reset_peak() -> bool:
-    try:
-        with open("/proc/self/clear_refs", "w") as f:
-            f.write("5")
-        return True
-    except OSError:
-        return False
-
-
-def _argv(fmt: Format, path: Path, out: Path) -> list[str]:
+def _argv(fmt: Format, path: Path, out: Path, extra: tuple[str, ...]) -> list[str]:
     when = SAMPLES if fmt.command == "trajectory" else STEPS
-    return [fmt.command, str(path), "-o", str(out), *when, "--backend", "numpy", "--chunk", "7"]
+    return [fmt.command, str(path), "-o", str(out), *when, "--backend", "numpy", "--chunk", "7", *extra]
 
 
 def _read_output(out: Path, fmt: Format) -> dict[str, np.ndarray]:
     if out.suffix == ".npz":
         return _npz_arrays(out)
-    table = np.loadtxt(out, delimiter=",", skiprows=1, ndmin=2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # an output of no pairs: NumPy notes that it holds no data
+        table = np.loadtxt(out, delimiter=",", skiprows=1, ndmin=2)
     header = out.read_text().splitlines()[0].split(",")
-    rows = int(table[:, 0].max()) + 1 if len(table) else 0
-    m = len(table) // rows if rows else 0
+    m = len(SAMPLES) - 1 if fmt.command == "trajectory" else int(STEPS[1])
+    rows = len(table) // m
     got = {"q": table[:, 3:7].reshape(rows, m, 4)}
     if "p_x" in header:
         got["p"] = table[:, 7:10].reshape(rows, m, 3)
     return got
 
 
-def run_case(fmt: Format, data: bytes, folder: Path, out_suffix: str) -> tuple[int, str, float, int | None, list[str]]:
-    """Run one input through the library's reader and the command; (exit status, stderr, seconds of the
-    command, peak bytes above the baseline of both or None, contract violations)."""
+def run_case(fmt: Format, data: bytes, folder: Path, out_suffix: str,
+             extra: tuple[str, ...] = ()) -> tuple[int, str, float, int | None, list[str]]:
+    """Run one input through the library's reader and the command (``extra`` arguments); (exit status,
+    stderr, seconds of the command, peak bytes above the baseline of both or None, contract violations)."""
     path = folder / f"in{fmt.suffix}"
     out = folder / f"out{out_suffix}"
     path.write_bytes(data)
     problems = []
     library_refused = False
-    measured = _reset_peak()
+    measured = MEMORY._reset_peak()
     before, _ = _rss()
     try:
         _read_with_library(fmt, path)
@@ -639,7 +642,7 @@ def run_case(fmt: Format, data: bytes, folder: Path, out_suffix: str) -> tuple[i
             contextlib.redirect_stderr(stderr):
         warnings.simplefilter("always")
         try:
-            rc = cli.main(_argv(fmt, path, out))
+            rc = cli.main(_argv(fmt, path, out, extra))
         except BaseException as exc:  # whatever escapes main breaks the contract
             rc = None
             problems.append(f"main raised {type(exc).__name__}: {exc}")
@@ -688,7 +691,8 @@ def _check_result(fmt: Format, path: Path, out: Path) -> list[str]:
         return [f"exit 0 on an input the independent reader refuses ({type(exc).__name__}: {exc})"]
     got = _read_output(out, fmt)
     try:
-        expected = fmt.expected(arrays, got["q"].dtype)
+        with np.errstate(invalid="ignore", over="ignore"):  # as the reader casts (io._quietly)
+            expected = fmt.expected(arrays, got["q"].dtype)
     except Exception as exc:  # whatever the library refuses
         return [f"exit 0 on an input the library refuses ({type(exc).__name__}: {exc})"]
     problems = []
@@ -730,7 +734,9 @@ def test_mutations(tmp_path, monkeypatch, name, warm):
             mutation = rng.choice(rng.choice(fmt.families))
             data, what = mutation(seed, rng)
             faulthandler.dump_traceback_later(120, exit=True)  # a hang kills the run with the stacks
-            rc, err, seconds, peak, problems = run_case(fmt, data, tmp_path, ".csv" if i % 5 == 4 else ".npz")
+            out_suffix = ".csv" if i % 5 == 4 else ".npz"
+            extra = ("--dtype", "float32") if i % 7 == 3 and out_suffix == ".npz" else ()
+            rc, err, seconds, peak, problems = run_case(fmt, data, tmp_path, out_suffix, extra)
             counts[rc if rc in (0, 2) and not problems else "other"] += 1
             worst_time = max(worst_time, seconds)
             worst_peak = max(worst_peak, peak or 0)

@@ -579,6 +579,21 @@ def _open_npz(path: str) -> dict[str, _Member]:
     return members
 
 
+def _quietly(chunks: Iterator[Any]) -> Iterator[Any]:
+    """``chunks``, each made with NumPy's floating-point warnings off: casting a file's numbers to the
+    compute dtype turns a signaling NaN or a value beyond float32 into NaN or inf, which the checks
+    after reading name by row; NumPy's RuntimeWarning would only add a line to stderr naming nothing."""
+    try:
+        while True:
+            with np.errstate(invalid="ignore", over="ignore"):
+                chunk = next(chunks, None)
+            if chunk is None:
+                return
+            yield chunk
+    finally:
+        chunks.close()
+
+
 def _check_keys(name: str, members: dict[str, _Member], allowed: Sequence[str], expected: str) -> None:
     unknown = [k for k in members if k not in allowed]
     if unknown:
@@ -623,7 +638,7 @@ class PairSource:
 
     def chunks(self, size: int, dtype: Any = None) -> Iterator[PairChunk]:
         """Iterate over the file in chunks of ``size`` rows, cast to ``dtype`` (default: the file's)."""
-        return self._chunks(max(1, int(size)), np.dtype(dtype or self.file_dtype))
+        return _quietly(self._chunks(max(1, int(size)), np.dtype(dtype or self.file_dtype)))
 
 
 def open_pairs(path: str, *, scalar_first: bool = False) -> PairSource:
@@ -852,7 +867,7 @@ class KeyframeSource:
 
     def chunks(self, size: int, dtype: Any = None):
         """Iterate over (start, times (K,) or (b, K), rotations (b, K, 4|3,3), positions (b, K, 3) or None)."""
-        return self._chunks(max(1, int(size)), np.dtype(dtype or self.file_dtype))
+        return _quietly(self._chunks(max(1, int(size)), np.dtype(dtype or self.file_dtype)))
 
 
 _KEY_EXPECTED = "times, and q or frames, and optionally p"
@@ -901,7 +916,8 @@ def open_keyframes(path: str, *, scalar_first: bool = False) -> KeyframeSource:
     dtype = _default_dtype([rm.dtype])
     # times are small next to the rotations (B*K values): read them whole and check them once
     reader = tm.rows()
-    times = np.array(reader.read(tm.shape[0]), dtype=np.float64)
+    with np.errstate(invalid="ignore", over="ignore"):  # as in _quietly
+        times = np.array(reader.read(tm.shape[0]), dtype=np.float64)
     reader.finish()
     if not np.all(np.isfinite(times)):
         raise InputError(f"{name}: 'times' holds NaN or inf")
