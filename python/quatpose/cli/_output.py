@@ -1,6 +1,7 @@
 """The one write path of interpolate and trajectory: chunked poses into .npz or .csv, written atomically."""
 from __future__ import annotations
 
+import math
 import os
 import time
 from typing import Any, Callable, Iterator
@@ -46,6 +47,26 @@ def _chunk_shape(m: int, args) -> tuple[int, int]:
     """(rows, samples) per chunk of --chunk poses: whole rows while they fit, else slices of one row."""
     poses = args.chunk or TARGET_CHUNK_POSES
     return max(1, poses // m), min(m, poses)
+
+
+def _check_fits(args, out_kind: str, shape: tuple[int, int], members: list[str], dtype: np.dtype, what: str,
+                per_row_times: bool = False) -> None:
+    """Refuse up front a request whose output cannot fit on disk or whose chunk cannot fit in memory.
+
+    ``shape`` is (rows, samples per row) of poses with ``members``; times are float64, one row of
+    them or one per row (``per_row_times``).  A .csv line takes at least a digit and a separator per
+    value, the pair, step and t columns included.
+    """
+    n, m = shape
+    values = sum(math.prod(_MEMBER_TRAILING[key]) for key in members)  # per pose
+    time_rows = n if per_row_times else 1
+    if out_kind == "npz":
+        output_bytes = (n * values * dtype.itemsize + time_rows * 8) * m
+    else:
+        output_bytes = n * m * (values + 3) * 2
+    rows, step = _chunk_shape(m, args)
+    resident = min(n, rows) * step * values * dtype.itemsize + min(time_rows, rows) * step * 8
+    qio.check_request_fits(args.output, what=what, output_bytes=output_bytes, resident_bytes=resident)
 
 
 def _sample_slices(m: int, args) -> Iterator[tuple[int, int]]:

@@ -13,8 +13,8 @@ from ._bad_rows import _bad_row_error, _repaired_frames
 from ._console import _one_line
 from ._library import _backend_info, _check_backend_name, _interpolation
 from ._options import DEFAULT_STEPS, _times_list
-from ._output import (_Block, _chunk_shape, _even_times, _member, _output_kind, _sample_slices, _say_written,
-                      _write_output)
+from ._output import (_Block, _check_fits, _chunk_shape, _even_times, _member, _output_kind, _sample_slices,
+                      _say_written, _write_output)
 
 
 def _interpolated_blocks(src: qio.PairSource, chunk: qio.PairChunk, times: Callable[[int, int], np.ndarray],
@@ -73,6 +73,7 @@ def cmd_interpolate(args) -> int:
     rows, step = _chunk_shape(m, args)
     backend = _backend_info(args.backend, dtype, min(n, rows) * step)
     members = ["q"] + (["p"] if src.has_positions else []) + (["R"] if args.matrices else [])
+    _check_fits(args, out_kind, (n, m), members, dtype, f"{n:,} pairs x {m:,} steps")
 
     def blocks() -> Iterator[_Block]:
         for chunk in src.chunks(rows, dtype):

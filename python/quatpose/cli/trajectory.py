@@ -13,8 +13,8 @@ from ._bad_rows import _bad_row_error
 from ._console import _one_line
 from ._library import _backend_info, _check_backend_name, _interpolation
 from ._options import _times_list
-from ._output import (_Block, _chunk_shape, _even_times, _member, _output_kind, _sample_slices, _say_written,
-                      _write_output)
+from ._output import (_Block, _check_fits, _chunk_shape, _even_times, _member, _output_kind, _sample_slices,
+                      _say_written, _write_output)
 
 
 def cmd_trajectory(args) -> int:
@@ -41,6 +41,7 @@ def cmd_trajectory(args) -> int:
     backend = _backend_info(args.backend, dtype, min(b, rows) * step)
     members = ["q"] + (["p"] if src.has_positions else []) + (["R"] if args.matrices else []) \
         + (["omega"] if args.angular_velocity else [])
+    _check_fits(args, out_kind, (b, m), members, dtype, f"{b:,} trajectories x {m:,} samples", per_row_times=not shared)
 
     def blocks() -> Iterator[_Block]:
         for start, times, rot, pos in src.chunks(rows, dtype):
