@@ -147,7 +147,9 @@ def _expected_pairs(arrays: dict[str, np.ndarray], dtype: np.dtype) -> dict[str,
 
 def _expected_keyframes(arrays: dict[str, np.ndarray], dtype: np.dtype) -> dict[str, np.ndarray]:
     p = arrays["p"].astype(dtype) if "p" in arrays else None
-    traj = ip.Trajectory(arrays["times"].astype(dtype), arrays["q"].astype(dtype), p, backend="numpy")
+    # as the command does: times in float64 whatever the dtype, samples outside the keys held (outside="clamp")
+    traj = ip.Trajectory(arrays["times"].astype(np.float64), arrays["q"].astype(dtype), p, outside="clamp",
+                         backend="numpy")
     poses = traj(np.array([float(s) for s in SAMPLES[1:]]))
     return {"q": poses.q} | ({"p": poses.p} if poses.p is not None else {})
 
