@@ -346,19 +346,22 @@ def _request(tmp_path, command, out_name, *extra):
     return main([command, str(tmp_path / "in.npz"), "-o", str(tmp_path / out_name), "--backend", "numpy", *extra])
 
 
-@pytest.mark.parametrize("command, steps, out_name, size", [
-    ("interpolate", "100000", "out.npz", "108 MiB"),  # 20 pairs x 1e5 steps x (q + p) + t, float64
-    ("interpolate", "100000", "out.csv", "38.1 MiB"),  # 2 characters for each of 7 values + pair, step, t
-    ("trajectory", "1000000", "out.npz", "99.2 MiB"),  # 3 trajectories x 1e6 samples x q + t
+@pytest.mark.parametrize("command, steps, out_name, free, size", [
+    # 20 pairs x 1e5 steps x (q + p) + t, float64; while written, q (the largest member) twice
+    ("interpolate", "100000", "out.npz", 20, "108 MiB and needs 169 MiB while it is written"),
+    ("interpolate", "100000", "out.npz", 150, "108 MiB and needs 169 MiB while it is written"),
+    ("interpolate", "100000", "out.csv", 20, "38.1 MiB"),  # 2 characters for each of 7 values + pair, step, t
+    ("trajectory", "1000000", "out.npz", 20, "99.2 MiB and needs 191 MiB while it is written"),  # q + t, q twice
 ])
 def test_an_output_larger_than_the_free_disk_is_refused_up_front(tmp_path, capsys, monkeypatch, command, steps,
-                                                                  out_name, size):
-    """`--steps 1000000000000` used to exit 1 with `MemoryError: Unable to allocate 7.28 TiB`."""
-    monkeypatch.setattr(qio.shutil, "disk_usage", lambda folder: types.SimpleNamespace(free=20 << 20))
+                                                                  out_name, free, size):
+    """`--steps 1000000000000` used to exit 1 with `MemoryError: Unable to allocate 7.28 TiB`; an .npz
+    that fits only without its temporary members used to run into a full disk."""
+    monkeypatch.setattr(qio.shutil, "disk_usage", lambda folder: types.SimpleNamespace(free=free << 20))
     assert _request(tmp_path, command, out_name, "--steps", steps) == 2
     err = capsys.readouterr().err.strip()
     what = "20 pairs x 100,000 steps" if command == "interpolate" else "3 trajectories x 1,000,000 samples"
-    assert err == (f"quatpose: error: {what} would make {out_name} at least {size}, more than the 20 MiB free "
+    assert err == (f"quatpose: error: {what} would make {out_name} at least {size}, more than the {free} MiB free "
                    f"in {tmp_path}")
     assert sorted(os.listdir(tmp_path)) == ["in.npz"]
 
@@ -440,5 +443,7 @@ def test_the_issues_trillion_steps_through_the_real_command(tmp_path, command):
     done = _command([command, "in.npz", "-o", "out.npz", "--steps", "1000000000000", "--backend", "numpy"], tmp_path)
     assert done.returncode == 2, done.stderr
     lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and re.search(r"would make out.npz at least [\d.]+ [TP]iB, more than", lines[0]), lines
+    size = r"[\d.]+ [TP]iB"
+    assert len(lines) == 1 and re.search(f"would make out.npz at least {size} and needs {size} while it is written, "
+                                         "more than", lines[0]), lines
     assert sorted(os.listdir(tmp_path)) == ["in.npz"]

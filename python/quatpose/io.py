@@ -1184,17 +1184,18 @@ def _remove(name: str) -> None:
         os.unlink(name)
 
 
-def check_request_fits(path: str, *, what: str, output_bytes: int, resident_bytes: int) -> None:
+def check_request_fits(path: str, *, what: str, output_bytes: int, disk_bytes: int, resident_bytes: int) -> None:
     """Refuse (InputError) a request for ``what`` that cannot complete: an output of ``output_bytes``
-    beyond the free space of ``path``'s folder, or ``resident_bytes`` (what must be in memory at once)
-    beyond the memory this process can still get."""
+    that takes ``disk_bytes`` while it is written beyond the free space of ``path``'s folder, or
+    ``resident_bytes`` (what must be in memory at once) beyond the memory this process can still get."""
     folder = os.path.dirname(os.path.abspath(path))
     try:
         free = shutil.disk_usage(folder).free
     except OSError as exc:
         raise InputError(f"cannot read the free space of {folder}: {exc.strerror or exc}") from None
-    if output_bytes > free:
-        raise InputError(f"{what} would make {os.path.basename(path)} at least {_size_text(output_bytes)}, "
+    if disk_bytes > free:
+        writing = "" if disk_bytes == output_bytes else f" and needs {_size_text(disk_bytes)} while it is written"
+        raise InputError(f"{what} would make {os.path.basename(path)} at least {_size_text(output_bytes)}{writing}, "
                          f"more than the {_size_text(free)} free in {folder}")
     available = _available_memory()
     if available is not None and resident_bytes > available:

@@ -54,19 +54,22 @@ def _check_fits(args, out_kind: str, shape: tuple[int, int], members: list[str],
     """Refuse up front a request whose output cannot fit on disk or whose chunk cannot fit in memory.
 
     ``shape`` is (rows, samples per row) of poses with ``members``; times are float64, one row of
-    them or one per row (``per_row_times``).  A .csv line takes at least a digit and a separator per
-    value, the pair, step and t columns included.
+    them or one per row (``per_row_times``).  A .npz needs room for its largest member twice while it
+    is written (each member is a temporary .npy until qio.NpzBlockWriter copies it in).  A .csv line
+    takes at least a digit and a separator per value, the pair, step and t columns included.
     """
     n, m = shape
     values = sum(math.prod(_MEMBER_TRAILING[key]) for key in members)  # per pose
     time_rows = n if per_row_times else 1
     if out_kind == "npz":
-        output_bytes = (n * values * dtype.itemsize + time_rows * 8) * m
+        sizes = [time_rows * m * 8] + [n * m * math.prod(_MEMBER_TRAILING[key]) * dtype.itemsize for key in members]
+        output_bytes, disk_bytes = sum(sizes), sum(sizes) + max(sizes)
     else:
-        output_bytes = n * m * (values + 3) * 2
+        output_bytes = disk_bytes = n * m * (values + 3) * 2
     rows, step = _chunk_shape(m, args)
     resident = min(n, rows) * step * values * dtype.itemsize + min(time_rows, rows) * step * 8
-    qio.check_request_fits(args.output, what=what, output_bytes=output_bytes, resident_bytes=resident)
+    qio.check_request_fits(args.output, what=what, output_bytes=output_bytes, disk_bytes=disk_bytes,
+                           resident_bytes=resident)
 
 
 def _sample_slices(m: int, args) -> Iterator[tuple[int, int]]:
