@@ -93,6 +93,14 @@ CASES = {
     "slerp-grid": (qp.slerp, (Q[:, None], Q2[:, None], np.linspace(0, 1, 9, dtype=np.float32)),
                    ((16, 1, 4), (25, 1, 4), (4,)), {}),
     "slerp-grid-one-pair": (qp.slerp, (Q[0], Q2[0], np.linspace(0, 1, 9, dtype=np.float32)), ((4,), None, (4,)), {}),
+    # ops added to the spec later take the same path with no code of their own
+    "pose_multiply": (qp.pose_multiply, (Q, V, Q2, V[::-1]), ((16, 4), (20, 3), None, (16, 3)), {}),
+    "to_rotvec-degrees": (qp.to_rotvec, (Q,), ((16, 4),), {"degrees": True}),
+    "sclerp-grid": (qp.sclerp, (Q[:, None], V[:, None], Q2[:, None], V[::-1, None], np.linspace(0, 1, 9)),
+                    ((16, 1, 4), (16, 1, 3), None, None, (4,)), {}),
+    "pose_to_matrix": (qp.pose_to_matrix, (Q, V), ((16, 4), (16, 3)), {}),
+    "pose_from_matrix-3x4": (qp.pose_from_matrix, (qp.pose_to_matrix(Q, V, backend="numpy")[:, :3],), ((16, 3, 4),),
+                             {}),
 }
 
 
@@ -101,7 +109,8 @@ def test_every_op_gives_the_numpy_paths_result_bit_for_bit(case, backend):
     op, args, chunks, kwargs = CASES[case]
     lazy = op(*(a if c is None else chunked(a, c) for a, c in zip(args, chunks)), backend=backend, **kwargs)
     expected = op(*args, backend=backend, **kwargs)
-    for got, want in zip(lazy if isinstance(lazy, tuple) else (lazy,), expected if isinstance(expected, tuple) else (expected,)):
+    as_tuple = (lambda out: out if isinstance(out, tuple) else (out,))
+    for got, want in zip(as_tuple(lazy), as_tuple(expected)):
         assert isinstance(got, da.Array)
         assert got.shape == want.shape and got.dtype == want.dtype
         np.testing.assert_array_equal(got.compute(), want, strict=True)
@@ -133,7 +142,8 @@ def test_the_grid_is_chunked_along_both_axes_with_one_kernel_call_per_block(monk
 def test_one_backend_call_per_block(monkeypatch):
     calls = []
     normalize = reference.normalize
-    monkeypatch.setattr(reference, "normalize", lambda device, q, **kw: calls.append(len(q)) or normalize(device, q, **kw))
+    monkeypatch.setattr(reference, "normalize",
+                        lambda device, q, **kw: calls.append(len(q)) or normalize(device, q, **kw))
     qp.normalize(chunked(Q, (16, 4)), backend="numpy").compute()
     assert sorted(calls) == [12, 16, 16, 16]
 
@@ -262,15 +272,17 @@ def assert_same_sampling(lazy_traj, traj, times, lazy_times):
 
 @pytest.mark.parametrize("method, positions", [("slerp", "linear"), ("squad", "catmull-rom")])
 def test_trajectories_sample_dask_times_in_blocks(backend, method, positions):
-    traj = Trajectory(KEY_TIMES, KEYS, KEY_P, method=method, positions=positions, backend=backend)
+    traj = Trajectory(KEY_TIMES, KEYS, KEY_P, method=method, positions=positions, outside="clamp", backend=backend)
     assert_same_sampling(traj, traj, SAMPLES, chunked(SAMPLES, 7))
     assert_same_sampling(traj, traj, PER_ROW, chunked(PER_ROW, (7, 5)))
     assert traj(chunked(SAMPLES, 7)).q.chunks == ((B,), (7, 7, 7, 2), (4,))
 
 
-@pytest.mark.parametrize("method, positions", [("slerp", "linear"), ("squad", "catmull-rom")])
-def test_trajectories_of_dask_keyframes_are_set_up_and_sampled_in_blocks_of_trajectories(backend, method, positions):
-    options = dict(method=method, positions=positions, backend=backend)
+@pytest.mark.parametrize("method, positions, outside", [("slerp", "linear", "clamp"),
+                                                        ("squad", "catmull-rom", "extrapolate")])
+def test_trajectories_of_dask_keyframes_are_set_up_and_sampled_in_blocks_of_trajectories(backend, method, positions,
+                                                                                           outside):
+    options = dict(method=method, positions=positions, outside=outside, backend=backend)
     traj = Trajectory(KEY_TIMES, KEYS, KEY_P, **options)
     lazy = Trajectory(chunked(KEY_TIMES, (8, K)), chunked(KEYS, (8, 2, 4)), KEY_P, **options)
     assert isinstance(lazy, Trajectory) and lazy.batch == B and lazy.dtype == traj.dtype
@@ -283,9 +295,9 @@ def test_trajectories_of_dask_keyframes_are_set_up_and_sampled_in_blocks_of_traj
 
 
 def test_trajectories_compute_nothing_while_the_graph_is_built():
-    lazy = Trajectory(unreadable(KEY_TIMES, (8, K)), unreadable(KEYS, (8, K, 4)), method="squad")
+    lazy = Trajectory(unreadable(KEY_TIMES, (8, K)), unreadable(KEYS, (8, K, 4)), method="squad", outside="clamp")
     for result in (lazy(SAMPLES).q, lazy.angular_velocity(unreadable(SAMPLES, 5)),
-                   Trajectory(KEY_TIMES, KEYS)(unreadable(PER_ROW, 10)).q):
+                   Trajectory(KEY_TIMES, KEYS, outside="clamp")(unreadable(PER_ROW, 10)).q):
         with pytest.raises(AssertionError, match="read while building"):
             result.compute()
 
@@ -309,13 +321,30 @@ TRAJECTORY_ERRORS = {
 @pytest.mark.parametrize("case", TRAJECTORY_ERRORS)
 def test_a_bad_keyframe_or_sample_time_raises_the_numpy_paths_error_with_its_index(case):
     keys, key_times, samples = TRAJECTORY_ERRORS[case]
-    expected = error_of(lambda: Trajectory(key_times, keys, method="squad")(samples))
+    expected = error_of(lambda: Trajectory(key_times, keys, method="squad", outside="clamp")(samples))
     key_chunks = (8,) + key_times.shape[1:]
-    lazy = Trajectory(chunked(key_times, key_chunks), chunked(keys, (8, K, 4)), method="squad")
+    lazy = Trajectory(chunked(key_times, key_chunks), chunked(keys, (8, K, 4)), method="squad", outside="clamp")
     assert error_of(lambda: lazy(samples).q.compute()) == expected
     if "sample" in case:
-        eager = Trajectory(key_times, keys, method="squad")
+        eager = Trajectory(key_times, keys, method="squad", outside="clamp")
         assert error_of(lambda: eager(chunked(samples, (8,) + samples.shape[1:])).q.compute()) == expected
+
+
+def test_a_sample_outside_the_keyframes_is_named_at_its_index_in_the_whole_array():
+    # outside="raise" (the default) counts the samples outside: the count is the failing block's, the first
+    # sample and its trajectory are named as the NumPy path names them
+    samples = with_bad(np.clip(SAMPLES, 1.5, 3.5), 19, 99.0)
+    expected = error_of(lambda: Trajectory(KEY_TIMES, KEYS)(samples))
+    assert "the first is times[19] = 99.0" in expected
+    for lazy in (Trajectory(KEY_TIMES, KEYS)(chunked(samples, 7)),
+                 Trajectory(chunked(KEY_TIMES, (8, K)), KEYS)(samples)):
+        got = error_of(lambda: lazy.q.compute())
+        assert got.split("; the first is ")[1] == expected.split("; the first is ")[1]
+    per_row = with_bad(np.clip(PER_ROW, 1.5, 3.5), (22, 12), -5.0)
+    expected = error_of(lambda: Trajectory(KEY_TIMES, KEYS)(per_row))
+    got = error_of(lambda: Trajectory(chunked(KEY_TIMES, (8, K)), KEYS)(per_row).q.compute())
+    assert "of trajectory 22 [" in got and "the first is times[22, 12] = -5.0" in got
+    assert got.split(" samples outside")[1] == expected.split(" samples outside")[1]
 
 
 def test_trajectory_shape_errors_come_while_building():

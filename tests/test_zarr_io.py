@@ -64,7 +64,8 @@ def test_a_pair_store_reads_as_dask_arrays_scalar_last(tmp_path):
 
 def test_keyframe_stores(tmp_path):
     keys = qp.random((5, 3), np.float32, seed=2)
-    store = zarr_io.open_keyframes(write_store(tmp_path / "k.zarr", times=np.arange(3.0), q=keys, p=np.zeros((5, 3, 3))))
+    path = write_store(tmp_path / "k.zarr", times=np.arange(3.0), q=keys, p=np.zeros((5, 3, 3)))
+    store = zarr_io.open_keyframes(path)
     assert (store.b, store.k, store.single, store.shared_times, store.has_positions) == (5, 3, False, True, True)
     arrays = store.dask(rows=2)
     assert arrays["q"].chunks[0] == (2, 2, 1) and arrays["times"].shape == (3,)
@@ -150,10 +151,10 @@ def test_trajectory_store_samples_like_the_library(tmp_path, shared):
     out = zarr.open_group(tmp_path / "out.zarr", mode="r")
     for key, expected in (("t", want.t), ("q", want.q), ("p", want.p), ("omega", traj.angular_velocity(samples))):
         np.testing.assert_array_equal(out[key][...], expected, strict=True)
-    job = scale.trajectory_store({"times": key_times, "q": keys}, tmp_path / "two.zarr", times=[0.5, 1.5], chunk=4,
-                                 backend="numpy")
+    job = scale.trajectory_store({"times": key_times, "q": keys}, tmp_path / "two.zarr", times=[0.5, 1.9],
+                                 outside="clamp", chunk=4, backend="numpy")
     np.testing.assert_array_equal(zarr.open_group(tmp_path / "two.zarr", mode="r")["q"][...],
-                                  Trajectory(key_times, keys, backend="numpy")([0.5, 1.5]).q)
+                                  Trajectory(key_times, keys, outside="clamp", backend="numpy")([0.5, 1.9]).q)
 
 
 def test_stores_iterate_in_chunks_like_the_npz_sources(tmp_path):

@@ -77,8 +77,8 @@ def accepting(func: Callable) -> Callable:
         bound.apply_defaults()
         if builder is None:
             name = next(n for n, a in bound.arguments.items() if is_dask_array(a))
-            raise TypeError(f"`{name}` is a Dask array, but {func.__name__} takes NumPy arrays only (it reduces over "
-                            f"whole sequences); pass `{name}.compute()`.")
+            raise TypeError(f"`{name}` is a Dask array, but {func.__name__} works on whole NumPy arrays only "
+                            f"(along whole sequences or axes); pass `{name}.compute()`.")
         return builder(wrapper, bound.arguments)
 
     return wrapper
@@ -159,7 +159,7 @@ class _Relocation:
         return exc if relocated == message else type(exc)(relocated)
 
 
-_LEADING_NAME = re.compile(r"`(\w+)`")
+_LEADING_NAME = re.compile(r"`(\w+)(?:\[[\d, ]*\])?`")  # `q` or `times[3, 7]`
 #: "index 7" or "index 7 (batch index (1, 3))", as _validation._where words it
 _FLAT_INDEX = re.compile(r"index (\d+)(?![\d,])(?: \(batch index \((\d+(?:, \d+)+)\)\))?")
 #: "index 1, 3" and "times[1, 3]": coordinates as interpolation's messages give them
@@ -228,7 +228,8 @@ class _Graph:
             *itertools.chain.from_iterable(zip(arrays, self.indices.values())),
             *itertools.chain.from_iterable((c, None) for c in self.constants.values()),
             call=call, names=tuple(self.arrays) + tuple(self.constants), literals=self.literals, members=members,
-            relocation=relocation, token=f"quatpose-{token}", new_axes={d: self.batch[d] for d in range(nb) if d not in chunkss},
+            relocation=relocation, token=f"quatpose-{token}",
+            new_axes={d: self.batch[d] for d in range(nb) if d not in chunkss},
             concatenate=False, align_arrays=False, meta=np.empty((0,) * nb, dtype))
         return [tmp.map_blocks(operator.getitem, i, new_axis=list(range(nb, nb + len(trailing))) or None,
                                chunks=chunks + tuple((s,) for s in trailing), token=f"quatpose-{token}-{i}",
@@ -276,11 +277,16 @@ def _public_ops() -> dict[str, _Op]:
                        tuple(a.name for a in op.arrays if a.parameter), op.outputs)
              for name, op in ops.OPS.items() if not op.grid}
     axes = (("x_axis", (3,)), ("y_axis", (3,)), ("z_axis", (3,)))
-    return {**table, "from_frame": _Op(axes), "from_frames": _Op((("frames", (3, 3)),))}
+    return {**table, "from_frame": _Op(axes), "from_frames": _Op((("frames", (3, 3)),)),
+            "pose_to_matrix": _Op((("q", (4,)), ("p", (3,))), outputs=((4, 4),)),
+            "pose_from_matrix": _Op((("T", (4, 4)),), outputs=((4,), (3,)))}
 
 
 OPS: dict[str, _Op] = _public_ops()
-"""The public ops that take Dask arrays, by function name (from_matrix also takes (..., 4, 4) by its shape)."""
+"""The public ops that take Dask arrays, by function name."""
+
+#: component shapes an argument may also have, told by its shape: from_matrix's 4×4, pose_from_matrix's [R | t]
+_ALSO = {"matrix": (4, 4), "T": (3, 4)}
 
 
 def _check_literals(arguments: dict[str, Any]) -> None:
@@ -295,8 +301,9 @@ def _build_op(call: Callable, arguments: dict[str, Any]):
     op = OPS[call.__name__]
     _check_literals(arguments)
     trailing = dict(op.geometry) | {name: () for name in op.params}
-    if "matrix" in trailing and tuple(np.shape(arguments["matrix"])[-2:]) == (4, 4):
-        trailing["matrix"] = (4, 4)
+    for name, shape in _ALSO.items():
+        if name in trailing and tuple(np.shape(arguments[name])[-len(shape):]) == shape:
+            trailing[name] = shape
     present = [name for name in trailing if arguments[name] is not None]  # to_matrix4's translation, from_frame's z
     stand_ins = {name: _stand_in(name, arguments[name]) for name in present}
     geometry = [name for name, _ in op.geometry if name in stand_ins]
@@ -316,22 +323,28 @@ def _build_op(call: Callable, arguments: dict[str, Any]):
         array = _as_dask(name, value, stand_ins[name], dtype if name in geometry else None)
         graph.add(name, array, dims, len(trailing[name]))
     spaces = {}
-    t_shape = batches.get("t")
-    if call.__name__ == "slerp" and "t" in graph.arrays and _grid(arguments, stand_ins["t"]):
-        # slerp's grid kernel: its messages index the pairs (the q batch without its last axis of 1) or the times
+    grid = _grid_op(call.__name__, arguments, stand_ins) if "t" in graph.arrays else None
+    if grid is not None:
+        # a grid kernel (slerp's, sclerp's): its messages index the pairs (the batch without its last axis of 1)
+        # or the times
         pairs = (tuple(range(nb - 1)),)
-        spaces = {"q0": pairs, "q1": pairs, "t": ((nb - 1,),)}
-        graph.arrays["t"] = _without_single_chunks(graph.arrays["t"], len(t_shape) - 1)
+        spaces = {**{a.name: pairs for a in grid.batched}, "t": ((nb - 1,),)}
+        graph.arrays["t"] = _without_single_chunks(graph.arrays["t"], len(batches["t"]) - 1)
     outs = graph.run(call, call.__name__, dtype, op.outputs, _Relocation(batch, spaces, spans))
     return tuple(outs) if len(outs) > 1 else outs[0]
 
 
-def _grid(arguments: dict[str, Any], t: np.ndarray) -> bool:
-    """Whether the NumPy path of slerp runs the grid kernel for arguments of these shapes (as ``_api.slerp``)."""
-    from ._api import _quaternion_batch
+def _grid_op(name: str, arguments: dict[str, Any], stand_ins: dict[str, np.ndarray]):
+    """The grid op (``ops.OPS[name + "_grid"]``) that the NumPy path runs for arguments of these shapes, else None
+    (the rule of ``_api._grid_times``, on the stand-ins)."""
+    from . import ops
+    from ._api import _batch_of, _grid_times
 
-    batch = _quaternion_batch(arguments["q0"], arguments["q1"])
-    return batch is not None and t.ndim == 1 and t.shape[0] != 1 and (batch == () or batch[-1] == 1)
+    grid = ops.OPS.get(name + "_grid")
+    if grid is None:
+        return None
+    batch = _batch_of(*((stand_ins[a.name], a.trailing[-1]) for a in grid.batched))
+    return grid if _grid_times(None, stand_ins["t"], batch) is not None else None
 
 
 def _without_single_chunks(array: Any, axis: int) -> Any:
@@ -472,11 +485,13 @@ def trajectory_class(base: type) -> type:
         ValueError, index in the whole array, when they are computed.
         """
 
-        def __init__(self, times, q, p=None, *, method="slerp", positions="linear", backend="auto", check=True):
+        def __init__(self, times, q, p=None, *, method="slerp", positions="linear", outside="raise", backend="auto",
+                     check=True):
             from . import interpolation as ip
 
             self.method = ip._method("method", method, ip.TRAJECTORY_METHODS)
             self.positions = ip._method("positions", positions, ip.POSITION_METHODS)
+            self.outside = ip._method("outside", outside, ip.OUTSIDE_MODES)
             _check_literals({"backend": backend})
             self.backend, self.check = backend, check
             keys = {"times": times, "q": q, "p": p}
@@ -491,8 +506,8 @@ def trajectory_class(base: type) -> type:
             if p is not None and stand_ins["p"].shape not in ((k, 3), (b, k, 3), (1, k, 3)):
                 raise ip._shape_error("p", f"({b}, {k}, 3) or ({k}, 3) to match `q`", stand_ins["p"])
             if stand_ins["times"].shape not in ((k,), (b, k)):
-                raise ip._shape_error("times", f"({k},) or ({b}, {k}) to match `q` {v._shape_str(stand_ins['q'].shape)}",
-                                      stand_ins["times"])
+                expected = f"({k},) or ({b}, {k}) to match `q` {v._shape_str(stand_ins['q'].shape)}"
+                raise ip._shape_error("times", expected, stand_ins["times"])
             self.dtype = v.compute_dtype([q, p] if p is not None else [q],
                                          [stand_ins["q"]] + ([stand_ins["p"]] if p is not None else []))
             self._b, self._keys = b, {name: (a if is_dask_array(a) else _as_dask(name, a, stand_ins[name], None))
@@ -527,8 +542,8 @@ def trajectory_class(base: type) -> type:
                 per_row = array.ndim == (2 if name == "times" else 3)
                 graph.add("key_" + name, array, (0,) if per_row else (), array.ndim - per_row)
             graph.add("times", times.rechunk({times.ndim - 1: -1}), tuple(range(2 - times.ndim, 2)), 0)
-            graph.literals.update(what=what, method=self.method, positions=self.positions, backend=self.backend,
-                                  check=self.check)
+            graph.literals.update(what=what, method=self.method, positions=self.positions, outside=self.outside,
+                                  backend=self.backend, check=self.check)
             # messages index the keyframes (B, K) or the sample times (B, M); their M axis is one chunk
             keyframes = (0, 2)
             relocation = _Relocation(graph.batch + (self._keys["q"].shape[1],),
@@ -553,7 +568,7 @@ def _evaluate(trajectory: Any, times: np.ndarray, what: str):
 def _sampled_times(times: np.ndarray, dtype: np.dtype) -> np.ndarray:
     from .interpolation import Trajectory
 
-    stand_in = Trajectory([0.0, 1.0], np.array([[0, 0, 0, 1]] * 2, dtype), backend="numpy")
+    stand_in = Trajectory([0.0, 1.0], np.array([[0, 0, 0, 1]] * 2, dtype), outside="clamp", backend="numpy")
     return stand_in(times.reshape(-1)).t.reshape(times.shape)
 
 

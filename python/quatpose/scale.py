@@ -100,15 +100,16 @@ def interpolate_store(source: Any, output: Any, *, steps: int | None = None, t: 
 
     ``source`` is a pair store (:func:`quatpose.zarr_io.open_pairs`, read
     (w, x, y, z) with ``scalar_first``) or a mapping ``{"q0", "q1"[, "p0",
-    "p1"]}`` (or ``frames0``, ``frames1``) of NumPy or Dask arrays, scalar last.  ``output`` gets ``t`` (M,), ``q`` (N, M, 4) ((w, x, y, z) with
+    "p1"]}`` (or ``frames0``, ``frames1``) of NumPy or Dask arrays, scalar
+    last.  ``output`` gets ``t`` (M,), ``q`` (N, M, 4) ((w, x, y, z) with
     ``scalar_first``), ``p`` (N, M, 3) with positions and ``R`` (N, M, 3, 3)
     with ``matrices``, in ``dtype`` (default: the input's), in blocks of
     ``chunk`` pairs (default: about :data:`BLOCK_POSES` poses), compressed
-    unless ``compress=False`` (:data:`quatpose.zarr_io.COMPRESSOR`); ``steps``, ``t``,
-    ``method``, ``seq`` and ``backend`` as for
+    unless ``compress=False`` (:data:`quatpose.zarr_io.COMPRESSOR`);
+    ``steps``, ``t``, ``method``, ``seq`` and ``backend`` as for
     :func:`quatpose.interpolation.interpolate`.  Computed on ``client`` (a
-    ``distributed.Client``, see :func:`client`), else on Dask's default
-    scheduler.  A bad pose raises its ValueError with the pair's index in the
+    ``distributed.Client``, see :func:`client`), else on threads of this
+    process.  A bad pose raises its ValueError with the pair's index in the
     whole input; ``output`` is then left as it was.
     """
     da = zarr_io.extra("dask.array")
@@ -187,7 +188,7 @@ def _keyframe_sources(source: Any, scalar_first: bool) -> tuple[dict[str, Any], 
 
 
 def trajectory_store(source: Any, output: Any, *, times: Any = None, steps: int | None = None, method: str = "slerp",
-                     positions: str = "linear", dtype: Any = None, matrices: bool = False,
+                     positions: str = "linear", outside: str = "raise", dtype: Any = None, matrices: bool = False,
                      angular_velocity: bool = False, scalar_first: bool = False, backend: str = "auto",
                      chunk: int | None = None, force: bool = False, compress: bool = True, client: Any = None) -> Job:
     """Sample the keyframe trajectories of ``source`` into the zarr store ``output``; what ``quatpose trajectory``
@@ -201,7 +202,7 @@ def trajectory_store(source: Any, output: Any, *, times: Any = None, steps: int 
     (B, M, 4), ``p`` (B, M, 3) with positions, ``R`` with ``matrices``,
     ``omega`` (B, M, 3) with ``angular_velocity``; blocks of ``chunk``
     trajectories (default: about :data:`BLOCK_POSES` samples).  Otherwise as
-    :func:`interpolate_store`; ``method``, ``positions`` as for
+    :func:`interpolate_store`; ``method``, ``positions``, ``outside`` as for
     :class:`quatpose.interpolation.Trajectory`.
     """
     da = zarr_io.extra("dask.array")
@@ -220,7 +221,8 @@ def trajectory_store(source: Any, output: Any, *, times: Any = None, steps: int 
     arrays = {k: a.rechunk({0: rows}) if a.ndim > 1 or k != "times" else a for k, a in arrays.items()}
     key_times = arrays["times"]
     rotations = from_frames(arrays["frames"], backend=backend) if "frames" in arrays else arrays["q"]
-    traj = Trajectory(key_times, rotations, arrays.get("p"), method=method, positions=positions, backend=backend)
+    traj = Trajectory(key_times, rotations, arrays.get("p"), method=method, positions=positions, outside=outside,
+                      backend=backend)
     if times is not None:
         samples = np.asarray(times, np.float64)
     else:  # each trajectory's span, as the CLI samples it

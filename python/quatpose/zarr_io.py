@@ -104,7 +104,8 @@ def _pick(name: str, arrays: dict[str, Any], kinds: dict[str, tuple[str, ...]], 
         raise qio.InputError(f"{name}: give either {a} or {b}, not both")
     if not held:
         options = " or ".join(", ".join(keys) for keys in kinds.values())
-        raise qio.InputError(f"{name}: missing the {what}: expected {options} (found {', '.join(arrays) or 'no arrays'})")
+        found = ", ".join(arrays) or "no arrays"
+        raise qio.InputError(f"{name}: missing the {what}: expected {options} (found {found})")
     for key in kinds[held[0]]:
         if key not in arrays:
             raise qio.InputError(f"{name}: missing key {key!r} (found {', '.join(arrays)})")
