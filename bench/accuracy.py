@@ -56,7 +56,8 @@ def main() -> None:
         + "; ".join(f"{k}: {runnable[k]}" for k in KERNEL_BACKENDS if k in runnable) + ".",
         "",
         f"Inputs: {args.n} random elements plus the edge corpus (`quatpose._edge_cases`); reference: the float64 "
-        "NumPy backend on the same (upcast) inputs. Bar: max error ≤ 1e-12 (float64), ≤ 1e-6 (float32). "
+        "NumPy backend on the same (upcast) inputs. Bar: max error "
+        f"≤ {TOL[np.dtype(np.float64)]:.3g} (float64), ≤ {TOL[np.dtype(np.float32)]:.3g} (float32, 4 ulp). "
         "ulp columns are the error in units of eps(dtype).",
         "",
         "| op | backend | dtype | max error | median (ulp) | p99.9 (ulp) | verdict |",

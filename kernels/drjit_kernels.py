@@ -43,8 +43,6 @@ import numpy as np
 
 from quatpose._backends._table import euler_axes
 
-PI = math.pi
-HALF_PI = math.pi / 2
 QUARTER_PI = math.pi / 4
 TAN_PI_8 = math.sqrt(2.0) - 1.0
 
@@ -134,28 +132,56 @@ def _poly(z, coefs):
     return acc
 
 
-def atan2(y, x):
-    """atan2(y, x) in [-pi, pi] within ~1 ulp, with C's signed-zero results.
+def _atan_first_octant(num, den):
+    """(big, a) with atan(num/den) = (π/4 if big else 0) + a, |a| <= π/8, for 0 <= num <~ den.
 
-    Octant reduction to num/den <= 1, then atan(r) = pi/4 + atan((num-den)/(num+den))
-    above tan(pi/8), then an odd polynomial.  atan2(±0, +0) = ±0, atan2(±0, -0) = ±pi;
-    NaN in gives NaN out.
+    Above tan(π/8) it uses atan(r) = π/4 + atan((num-den)/(num+den)), so the odd polynomial
+    only sees |r| <= tan(π/8); one division either way; 0 when num == den == 0.
+    """
+    big = num > TAN_PI_8 * den
+    r = dr.select(big, num - den, num) / dr.select(big, num + den, den)
+    r = dr.select(den == 0, 0.0, r)
+    z = r * r
+    coefs = _ATAN_P64 if is_double(type(r)) else _ATAN_P32
+    return big, dr.fma(r * z, _poly(z, coefs), r)
+
+
+def atan2_parts(y, x):
+    """atan2(y, x) as (k, r) with value k π/4 + r: k a whole number in [-4, 4], |r| <= π/8.
+
+    C's signed-zero results (atan2(±0, +0) = ±0, atan2(±0, -0) = ±π); NaN in gives NaN out.
+    r carries all of the rounding, so angles that are added, doubled or wrapped stay in
+    this form and are rounded once by :func:`angle_of_parts`: rounding two atan2 results near π and
+    then their sum (to_euler's first and third angles) costs up to 2 ulp(π) = 4.8e-7 in
+    float32; the parts lose only the last rounding (measured float32 errors against the
+    float64 reference: to_euler 5.7e-7 -> 3.0e-7, to_axis_angle 3.2e-7 -> 2.8e-7).
     """
     ax = dr.abs(x)
     ay = dr.abs(y)
     swap = ay > ax
-    num = dr.select(swap, ax, ay)
-    den = dr.select(swap, ay, ax)
-    big = num > TAN_PI_8 * den
-    r = dr.select(big, num - den, num) / dr.select(big, num + den, den)
-    r = dr.select(den == 0, 0.0, r)  # both zero: 0 (then the signs pick 0 or pi)
-    z = r * r
-    coefs = _ATAN_P64 if is_double(type(r)) else _ATAN_P32
-    a = dr.fma(r * z, _poly(z, coefs), r)
-    a = dr.select(big, a + QUARTER_PI, a)
-    a = dr.select(swap, HALF_PI - a, a)
-    a = dr.select(dr.copysign(1.0, x) < 0, PI - a, a)  # sign bit: -0.0 counts as negative
-    return dr.copysign(a, y)
+    big, a = _atan_first_octant(dr.select(swap, ax, ay), dr.select(swap, ay, ax))
+    k = dr.select(big, 1.0, 0.0)
+    k, a = dr.select(swap, 2.0 - k, k), dr.select(swap, -a, a)  # π/2 - atan(|x|/|y|)
+    neg_x = dr.copysign(1.0, x) < 0  # sign bit: -0.0 counts as negative
+    k, a = dr.select(neg_x, 4.0 - k, k), dr.select(neg_x, -a, a)  # π - atan2(y, |x|)
+    neg_y = dr.copysign(1.0, y) < 0
+    return dr.select(neg_y, -k, k), dr.select(neg_y, -a, a)
+
+
+# π/4 as hi + lo per precision (hi the nearest float32 / float64; lo the rest, rounded)
+_QUARTER_PI_PARTS = {False: (float(np.float32(QUARTER_PI)), float(np.float32(QUARTER_PI - float(np.float32(QUARTER_PI))))),
+                     True: (QUARTER_PI, 3.061616997868383e-17)}
+
+
+def angle_of_parts(k, r):
+    """k π/4 + r rounded once (k whole, |k| <= 8: k π/4 is exact to twice the precision)."""
+    hi, lo = _QUARTER_PI_PARTS[is_double(type(r))]
+    return dr.fma(k, hi, dr.fma(k, lo, r))
+
+
+def atan2(y, x):
+    """atan2(y, x) in [-π, π] within ~1 ulp (see :func:`atan2_parts`)."""
+    return angle_of_parts(*atan2_parts(y, x))
 
 
 def atan_ratio(num, den):
@@ -164,11 +190,7 @@ def atan_ratio(num, den):
     The first octant of ``atan2`` without its sign and octant handling: one division,
     with the same reduction and polynomial.  num slightly above den (rounding) is fine.
     """
-    big = num > TAN_PI_8 * den
-    r = dr.select(big, num - den, num) / dr.select(big, num + den, den)
-    z = r * r
-    coefs = _ATAN_P64 if is_double(type(r)) else _ATAN_P32
-    a = dr.fma(r * z, _poly(z, coefs), r)
+    big, a = _atan_first_octant(num, den)
     return dr.select(big, a + QUARTER_PI, a)
 
 
@@ -374,53 +396,78 @@ def right_matrix(q):
 # --------------------------------------------------------------------------- rotation
 
 
-def rotate(q, v):
-    """(v', bad): v' = v + 2w (r × v) + 2 r × (r × v) for the unit (r, w), as t = 2 (r × v),
-    v' = v + w t + r × t.
+def rotation_form(q):
+    """(c, h, bad): c = λ q for some λ > 0 and h = 1/(c·c); bad: zero or non-finite.
 
-    Rotation is linear, so a tiny v (|v|² below the fast range, where DAZ would read its
-    subnormal components as 0) is rotated as the exactly prescaled v s and scaled back by 1/s.
+    docs/math.md's matrix of q̂ is h times the homogeneous form in c (:func:`matrix_of`), so
+    q̂ itself is never rounded.  c is q where |q|² is in the fast range (see
+    :func:`normalize_robust`), else the exactly prescaled q, in a ``dr.if_stmt`` rare path.
     """
-    u, bad = normalize_robust(q)
+    lo, hi = _FAST_RANGE[is_double(type(q[0]))]
+    d = dot(q, q)
+    extreme = ~((d >= lo) & (d <= hi))  # NaN, inf and 0 land here too
 
-    def turned(r, w, vec):
-        t = tuple(2.0 * c for c in cross(r, vec))
-        d = cross(r, t)
-        return tuple(vec[i] + w * t[i] + d[i] for i in range(3))
-
-    def exact(*args):
-        c, _, _, _, inv_scale = prescale(args[4:7])
-        return tuple(x * inv_scale for x in turned(args[:3], args[3], c))
+    def rare(*args):
+        c, zero, nonfinite, _, _ = prescale(args[:4])
+        return tuple(c) + (1.0 / dot(c, c), zero | nonfinite)
 
     def regular(*args):
-        return tuple(args[7:])
+        return tuple(args[:5]) + (extreme & ~extreme,)
 
-    out = dr.if_stmt(tuple(u) + tuple(v) + turned(u[:3], u[3], v), _below_fast_range(v), exact, regular)
-    return out, bad
+    out = dr.if_stmt(tuple(q) + (1.0 / d,), extreme, rare, regular)
+    return out[:4], out[4], out[5]
 
 
-def matrix_of_unit(q):
-    """Row-major 3x3 rotation matrix of a unit quaternion."""
-    x, y, z, w = q
+def matrix_of(c, h):
+    """Row-major 3x3 rotation matrix of c/|c| from c and h = 1/(c·c) (:func:`rotation_form`).
+
+    docs/math.md's form: the diagonal h((w²+x²) − (y²+z²)), the rest 2h(xy − zw), ...  float32
+    error against the float64 reference 2.5e-7, where 1 − 2(y²+z²) of the rounded q̂ gave 6.5e-7.
+    """
+    x, y, z, w = c
+    s = 2.0 * h
     xx, yy, zz = x * x, y * y, z * z
-    xy, xz, yz = x * y, x * z, y * z
-    xw, yw, zw = x * w, y * w, z * w
     return (
-        1.0 - 2.0 * (yy + zz), 2.0 * (xy - zw), 2.0 * (xz + yw),
-        2.0 * (xy + zw), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - xw),
-        2.0 * (xz - yw), 2.0 * (yz + xw), 1.0 - 2.0 * (xx + yy),
+        h * (dr.fma(w, w, xx) - dr.fma(y, y, zz)), s * dr.fma(x, y, -(z * w)), s * dr.fma(x, z, y * w),
+        s * dr.fma(x, y, z * w), h * (dr.fma(w, w, yy) - dr.fma(x, x, zz)), s * dr.fma(y, z, -(x * w)),
+        s * dr.fma(x, z, -(y * w)), s * dr.fma(y, z, x * w), h * (dr.fma(w, w, zz) - dr.fma(x, x, yy)),
     )
 
 
+def rotate(q, v):
+    """(v', bad): R(q̂) v with the matrix of :func:`matrix_of` (docs/math.md).
+
+    float32 error relative to |v| 2.7e-7, where v + w t + r × t with t = 2 (r × v) of the
+    rounded q̂ gave 6.1e-7.  Rotation is linear, so a tiny v (|v|² below the fast range, where
+    DAZ would read its subnormal components as 0) is rotated as the exactly prescaled v s and
+    scaled back by 1/s.
+    """
+    c, h, bad = rotation_form(q)
+    m = matrix_of(c, h)
+
+    def applied(rows, vec):
+        return tuple(dr.fma(rows[3 * i + 2], vec[2], dr.fma(rows[3 * i + 1], vec[1], rows[3 * i] * vec[0]))
+                     for i in range(3))
+
+    def exact(*args):
+        c, _, _, _, inv_scale = prescale(args[9:12])
+        return tuple(x * inv_scale for x in applied(args[:9], c))
+
+    def regular(*args):
+        return tuple(args[12:])
+
+    out = dr.if_stmt(m + tuple(v) + applied(m, v), _below_fast_range(v), exact, regular)
+    return out, bad
+
+
 def to_matrix(q):
-    u, bad = normalize_robust(q)
-    return matrix_of_unit(u), bad
+    c, h, bad = rotation_form(q)
+    return matrix_of(c, h), bad
 
 
 def to_matrix4(q, t):
     """Row-major 4x4 [[R, t], [0, 0, 0, 1]]."""
-    u, bad = normalize_robust(q)
-    r = matrix_of_unit(u)
+    r, bad = to_matrix(q)
     zero = dr.zeros(type(q[0]), dr.width(q[0]))
     one = zero + 1.0
     return (
@@ -505,7 +552,8 @@ def to_axis_angle(q):
     c, ident, _, _, inv_scale = prescale((x, y, z))
     cc = dot(c, c)
     s = dr.select(ident, 0.0, dr.sqrt(cc) * inv_scale)
-    angle = 2.0 * atan2(s, w)
+    k, h = atan2_parts(s, w)
+    angle = angle_of_parts(2.0 * k, 2.0 * h)
     r = inv_sqrt(cc)
     axis = (dr.select(ident, 1.0, c[0] * r), dr.select(ident, 0.0, c[1] * r), dr.select(ident, 0.0, c[2] * r))
     return (axis, angle), bad
@@ -569,9 +617,13 @@ def _hypot(a, b):
     return dr.sqrt(a * a + b * b)
 
 
-def _wrap(angle):
-    """[-2pi, 2pi] -> [-pi, pi] by one exact (Sterbenz) subtraction of 2pi."""
-    return dr.select(angle > PI, angle - 2.0 * PI, dr.select(angle < -PI, angle + 2.0 * PI, angle))
+def _wrap_parts(k, r):
+    """k of an angle k π/4 + r in [-2π, 2π] (|r| <= π/4) moved to [-π, π] by a whole turn, as the
+    reference wraps a rounded angle; only an angle within rounding of ±π may land on the other end
+    (the same angle)."""
+    above = (k > 4.0) | ((k == 4.0) & (r > 0.0))
+    below = (k < -4.0) | ((k == -4.0) & (r < 0.0))
+    return dr.select(above, k - 8.0, dr.select(below, k + 8.0, k))
 
 
 def to_euler(q, seq: str):
@@ -591,27 +643,29 @@ def to_euler(q, seq: str):
         a, b, c, d = w, qi, qj, qk
     else:
         a, b, c, d = w - qj, qi + qk, qj + w, qk - qi
-    middle = 2.0 * atan2(_hypot(c, d), _hypot(a, b))
-    if not symmetric:
-        middle = middle - HALF_PI
-    half_sum = atan2(b, a)
-    half_diff = atan2(d, c)
+    # every angle as k π/4 + r (atan2_parts), rounded once at the end
+    k_mid, r_mid = atan2_parts(_hypot(c, d), _hypot(a, b))
+    k_mid, r_mid = 2.0 * k_mid - (0.0 if symmetric else 2.0), 2.0 * r_mid  # 2 atan2(...), - π/2 for Tait-Bryan
+    k_sum, r_sum = atan2_parts(b, a)  # half sum
+    k_diff, r_diff = atan2_parts(d, c)  # half difference
     sign3 = 1 if symmetric else eps
-    first = half_sum - half_diff
-    third = half_sum + half_diff
+    first = (k_sum - k_diff, r_sum - r_diff)
+    third = (k_sum + k_diff, r_sum + r_diff)
     if sign3 < 0:
-        third = -third
+        third = (-third[0], -third[1])
     lock0 = (c == 0) & (d == 0)
     lock_pi = (a == 0) & (b == 0)
     locked = lock0 | lock_pi
-    lock_angle = dr.select(lock0, 2.0 * half_sum, (-2.0 if extrinsic else 2.0) * half_diff)
+    diff_sign = -2.0 if extrinsic else 2.0
+    lock_k = dr.select(lock0, 2.0 * k_sum, diff_sign * k_diff)
+    lock_r = dr.select(lock0, 2.0 * r_sum, diff_sign * r_diff)
     if not extrinsic and sign3 < 0:
-        lock_angle = -lock_angle
-    if extrinsic:
-        out0, out2 = dr.select(locked, lock_angle, first), dr.select(locked, 0.0, third)
-    else:
-        out0, out2 = dr.select(locked, lock_angle, third), dr.select(locked, 0.0, first)
-    return (_wrap(out0), middle, _wrap(out2)), bad
+        lock_k, lock_r = -lock_k, -lock_r
+    outer0, outer2 = (first, third) if extrinsic else (third, first)
+    k0, r0 = dr.select(locked, lock_k, outer0[0]), dr.select(locked, lock_r, outer0[1])
+    k2, r2 = dr.select(locked, 0.0, outer2[0]), dr.select(locked, 0.0, outer2[1])
+    return (angle_of_parts(_wrap_parts(k0, r0), r0), angle_of_parts(k_mid, r_mid),
+            angle_of_parts(_wrap_parts(k2, r2), r2)), bad
 
 
 # --------------------------------------------------------------------------- interpolation

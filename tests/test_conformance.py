@@ -4,7 +4,7 @@ Test ids read ``test_slerp[opencl-float32]``.  Inputs are 10⁵ random elements
 plus the whole edge corpus of ``quatpose._edge_cases``.  The reference runs in
 float64 on the very inputs the backend saw (float32 inputs upcast), so the
 measured error is the backend's alone.  The bar: float64 max abs error
-<= 1e-12, float32 <= 1e-6 (relative for rotate), no NaN, exact slerp ends,
+<= 1e-12, float32 <= 4 ulp = 4.77e-7 (relative for rotate), no NaN, exact slerp ends,
 ``w >= 0`` from ``from_matrix``.
 """
 from __future__ import annotations
@@ -69,7 +69,10 @@ def test_slerp_grid(target):
     got = quatpose.slerp(q0, q1, t, backend=backend)
     want = quatpose.slerp(q0.astype(np.float64), q1.astype(np.float64), t.astype(np.float64), backend="numpy")
     assert got.shape == (len(q0), len(t), 4) and got.dtype == dtype
-    assert np.abs(got - want).max() <= TOL[dtype]
+    # Extrapolating (t = -1, 2) scales the rounding of the normalized ends by the weights,
+    # |w0| + |w1| <= 2 max(|t|, |1 - t|): the bar is relative to that beyond [0, 1].
+    scale = np.maximum(1.0, np.maximum(np.abs(t), np.abs(1 - t)).astype(np.float64))
+    assert (np.abs(got - want).max(axis=(0, 2)) / scale).max() <= TOL[dtype]
 
 
 BAD = {"zero": np.zeros(4), "nan": np.array([0.0, np.nan, 0.0, 1.0]), "inf": np.array([np.inf, 0.0, 0.0, 1.0])}

@@ -113,8 +113,6 @@ QP_INLINE int qp_any16(intv m) { return qp_any8(m.lo | m.hi); }
 
 /* ------------------------------------------------------------------------- constants */
 #if QP_DOUBLE
-#define QP_PI_HI 3.141592653589793
-#define QP_PI_LO 1.2246467991473532e-16
 #define QP_PIO2_HI 1.5707963267948966
 #define QP_PIO2_LO 6.123233995736766e-17
 #define QP_PIO2_3 (-1.4973849048591698e-33)
@@ -123,8 +121,6 @@ QP_INLINE int qp_any16(intv m) { return qp_any8(m.lo | m.hi); }
 #define QP_TWO_OVER_PI 6.366197723675814e-01
 #define QP_TAN_PI8 4.1421356237309503e-01
 #else
-#define QP_PI_HI 3.1415927f
-#define QP_PI_LO (-8.742278e-08f)
 #define QP_PIO2_HI 1.5707964f
 #define QP_PIO2_LO (-4.371139e-08f)
 #define QP_PIO2_3 (-1.7151245e-15f)
@@ -236,34 +232,70 @@ QP_INLINE realv qp_sin(realv x) {
     return s;
 }
 
-/* atan(y / x) for 0 <= y <= x; 0 when x == y == 0.  Above tan(pi/8) it uses
- * atan(z) = pi/4 + atan((y - x) / (y + x)), so the polynomial only sees |z| <= tan(pi/8);
- * one division either way. */
-QP_INLINE realv qp_atan_le1(realv y, realv x) {
-    intv big = y > QP_R(QP_TAN_PI8) * x;
-    realv num = big ? y - x : y;
-    realv den = big ? y + x : x;
+/* atan(y / x) for 0 <= y <= x as (*big ? pi/4 : 0) + the result, which is at most pi/8 in
+ * magnitude; 0 when x == y == 0.  Above tan(pi/8) it uses atan(z) = pi/4 + atan((y - x) /
+ * (y + x)), so the polynomial only sees |z| <= tan(pi/8); one division either way. */
+QP_INLINE realv qp_atan_le1_parts(realv y, realv x, intv *big) {
+    *big = y > QP_R(QP_TAN_PI8) * x;
+    realv num = *big ? y - x : y;
+    realv den = *big ? y + x : x;
     realv z = num / den;
     z = (den == QP_R(0)) ? QP_R(0) : z;
-    realv a = z * qp_atan_over_z(z * z);
+    return z * qp_atan_over_z(z * z);
+}
+
+/* atan(y / x) for 0 <= y <= x; 0 when x == y == 0 */
+QP_INLINE realv qp_atan_le1(realv y, realv x) {
+    intv big;
+    realv a = qp_atan_le1_parts(y, x, &big);
     return big ? QP_R(QP_PIO4_HI) + (a + QP_R(QP_PIO4_LO)) : a;
 }
 
-/* atan2(y, x) for y >= 0, x >= 0, in [0, pi/2]; atan2(0, 0) = 0 */
-QP_INLINE realv qp_atan2_pos(realv y, realv x) {
-    intv swap = y > x;
-    realv lo = swap ? x : y;
-    realv hi = swap ? y : x;
-    realv a = qp_atan_le1(lo, hi);
-    return swap ? (QP_R(QP_PIO2_HI) - a) + QP_R(QP_PIO2_LO) : a;
+/* atan2(y, x) with IEEE 754 signs (atan2(+-0, -0) = +-pi, atan2(+-0, x < 0) = +-pi) as
+ * k pi/4 + r: k a whole number in [-4, 4] (held in a real), |r| <= pi/8 (up to rounding), so
+ * that r carries all of the rounding.  Angles that are added, doubled or wrapped stay in this
+ * form and are rounded once by qp_angle: rounding two atan2 results near pi and then their
+ * sum (to_euler's first and third angles) costs up to 2 ulp(pi) = 4.8e-7 in float, where the
+ * parts lose only the last rounding (measured float errors against the float64 reference:
+ * to_euler 6.4e-7 -> 3.0e-7, to_axis_angle 3.8e-7 -> 2.8e-7). */
+QP_INLINE void qp_atan2_parts(realv y, realv x, realv *k, realv *r) {
+    realv ax = fabs(x), ay = fabs(y);
+    intv swap = ay > ax, big;
+    realv a = qp_atan_le1_parts(swap ? ax : ay, swap ? ay : ax, &big);
+    realv kk = big ? QP_R(1) : QP_R(0); /* atan(lo / hi) = kk pi/4 + a */
+    kk = swap ? QP_R(2) - kk : kk;      /* pi/2 - atan(hi / lo) */
+    a = swap ? -a : a;
+    intv neg_x = signbit(x);
+    kk = neg_x ? QP_R(4) - kk : kk;     /* pi - atan2(y, |x|) */
+    a = neg_x ? -a : a;
+    intv neg_y = signbit(y);
+    *k = neg_y ? -kk : kk;
+    *r = neg_y ? -a : a;
 }
 
-/* atan2(y, x) with IEEE 754 signs (atan2(+-0, -0) = +-pi, atan2(+-0, x < 0) = +-pi) */
-QP_INLINE realv qp_atan2(realv y, realv x) {
-    realv a = qp_atan2_pos(fabs(y), fabs(x));
-    a = signbit(x) ? (QP_R(QP_PI_HI) - a) + QP_R(QP_PI_LO) : a;
-    return copysign(a, y);
+/* k pi/4 + r rounded once (k whole, |k| <= 8: k pi/4 is exact to twice the precision) */
+QP_INLINE realv qp_angle(realv k, realv r) {
+    return fma(k, QP_R(QP_PIO4_HI), fma(k, QP_R(QP_PIO4_LO), r));
 }
+
+/* k of an angle k pi/4 + r in [-2pi, 2pi] (|r| <= pi/4) moved to [-pi, pi] by a whole turn,
+ * as the reference wraps a rounded angle; only an angle within rounding of +-pi may land on
+ * the other end, which is the same angle */
+QP_INLINE realv qp_wrap_parts(realv k, realv r) {
+    intv above = (k > QP_R(4)) | ((k == QP_R(4)) & (r > QP_R(0)));
+    intv below = (k < QP_R(-4)) | ((k == QP_R(-4)) & (r < QP_R(0)));
+    return above ? k - QP_R(8) : (below ? k + QP_R(8) : k);
+}
+
+/* atan2(y, x) with IEEE 754 signs, in [-pi, pi] */
+QP_INLINE realv qp_atan2(realv y, realv x) {
+    realv k, r;
+    qp_atan2_parts(y, x, &k, &r);
+    return qp_angle(k, r);
+}
+
+/* atan2(y, x) for y >= 0, x >= 0 (the sign of a zero ignored), in [0, pi/2]; atan2(0, 0) = 0 */
+QP_INLINE realv qp_atan2_pos(realv y, realv x) { return qp_atan2(fabs(y), fabs(x)); }
 
 /* ------------------------------------------------------------------------- quaternions */
 
@@ -480,32 +512,31 @@ QP_INLINE void qp_rotation_of(qp_quat q, intv *bad, qp_quat *u, realv *s) {
     *s = QP_R(2) / uu;
 }
 
-/* v' = v + w t + r x t with t = s (r x v) (= 2 (r x v) for a unit q) */
-QP_INLINE qp_vec3 qp_rotated(qp_quat u, realv s, qp_vec3 v) {
-    qp_vec3 r = {u.x, u.y, u.z};
-    qp_vec3 t = qp_cross(r, v);
-    t.x *= s;
-    t.y *= s;
-    t.z *= s;
-    qp_vec3 c = qp_cross(r, t);
-    qp_vec3 o = {v.x + u.w * t.x + c.x, v.y + u.w * t.y + c.y, v.z + u.w * t.z + c.z};
-    return o;
+/* docs/math.md's rotation matrix of u / |u|, row-major m[9], from u and s = 2 / (u.u): the
+ * diagonal in the homogeneous form (s/2)((w^2 + x^2) - (y^2 + z^2)), the rest s (xy - zw)...
+ * (float error against the float64 reference: 2.5e-7, where 1 - s (y^2 + z^2) gave 4.3e-7) */
+QP_INLINE void qp_matrix(qp_quat u, realv s, realv *m) {
+    realv h = QP_R(0.5) * s;
+    realv xx = u.x * u.x, yy = u.y * u.y, zz = u.z * u.z;
+    m[0] = h * (fma(u.w, u.w, xx) - fma(u.y, u.y, zz));
+    m[1] = s * fma(u.x, u.y, -(u.z * u.w));
+    m[2] = s * fma(u.x, u.z, u.y * u.w);
+    m[3] = s * fma(u.x, u.y, u.z * u.w);
+    m[4] = h * (fma(u.w, u.w, yy) - fma(u.x, u.x, zz));
+    m[5] = s * fma(u.y, u.z, -(u.x * u.w));
+    m[6] = s * fma(u.x, u.z, -(u.y * u.w));
+    m[7] = s * fma(u.y, u.z, u.x * u.w);
+    m[8] = h * (fma(u.w, u.w, zz) - fma(u.x, u.x, yy));
 }
 
-/* 3x3 rotation matrix, row-major m[9]: [[1 - s(yy+zz), s(xy - zw), s(xz + yw)], ...] */
-QP_INLINE void qp_matrix(qp_quat u, realv s, realv *m) {
-    realv xx = u.x * u.x, yy = u.y * u.y, zz = u.z * u.z;
-    realv xy = u.x * u.y, xz = u.x * u.z, yz = u.y * u.z;
-    realv xw = u.x * u.w, yw = u.y * u.w, zw = u.z * u.w;
-    m[0] = QP_R(1) - s * (yy + zz);
-    m[1] = s * (xy - zw);
-    m[2] = s * (xz + yw);
-    m[3] = s * (xy + zw);
-    m[4] = QP_R(1) - s * (xx + zz);
-    m[5] = s * (yz - xw);
-    m[6] = s * (xz - yw);
-    m[7] = s * (yz + xw);
-    m[8] = QP_R(1) - s * (xx + yy);
+/* R(q^) v with the matrix of qp_matrix (docs/math.md: float error relative to |v| 2.7e-7,
+ * where the cross-product form v + w t + r x t, t = s (r x v), gave 4.2e-7) */
+QP_INLINE qp_vec3 qp_rotated(qp_quat u, realv s, qp_vec3 v) {
+    realv m[9];
+    qp_matrix(u, s, m);
+    qp_vec3 o = {fma(m[2], v.z, fma(m[1], v.y, m[0] * v.x)), fma(m[5], v.z, fma(m[4], v.y, m[3] * v.x)),
+                 fma(m[8], v.z, fma(m[7], v.y, m[6] * v.x))};
+    return o;
 }
 
 /* component i (0, 1, 2 -> x, y, z; 3 -> w) of q; i is uniform (a kernel argument) */
@@ -519,12 +550,6 @@ QP_INLINE qp_quat qp_elementary(int i, realv angle) {
     qp_sincos(QP_R(0.5) * angle, &s, &c);
     qp_quat e = {i == 0 ? s : QP_R(0), i == 1 ? s : QP_R(0), i == 2 ? s : QP_R(0), c};
     return e;
-}
-
-/* angle in [-2pi, 2pi] -> [-pi, pi] by one exact subtraction of 2 fl(pi) */
-QP_INLINE realv qp_wrap(realv a) {
-    realv pi = QP_R(QP_PI_HI), two_pi = QP_R(2 * QP_PI_HI);
-    return a > pi ? a - two_pi : (a < -pi ? a + two_pi : a);
 }
 
 /* ------------------------------------------------------------------------- slerp */

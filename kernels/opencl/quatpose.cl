@@ -473,7 +473,9 @@ __kernel void qp_to_axis_angle(long n, __global const real *q, __global real *ax
     ax.x = zero ? QP_R(1) : ax.x;
     ax.y = zero ? QP_R(0) : ax.y;
     ax.z = zero ? QP_R(0) : ax.z;
-    realv th = QP_R(2) * qp_atan2_pos(len, u.w);
+    realv k, h;
+    qp_atan2_parts(len, fabs(u.w), &k, &h);
+    realv th = qp_angle(QP_R(2) * k, QP_R(2) * h);
     if (check) qp_report(bad, e0, badm);
     qp_st3(axis, e0, n, qp_nan_where3(badm, ax));
     qp_st1(angle, e0, n, badm ? QP_NAN : th);
@@ -517,24 +519,32 @@ __kernel void qp_to_euler(long n, int i, int j, int k, int parity, int symmetric
     } else {
         a = w - qj, b = qi + qk, c = qj + w, d = qk - qi;
     }
-    realv middle = QP_R(2) * qp_atan2_pos(sqrt(c * c + d * d), sqrt(a * a + b * b));
-    if (!symmetric) middle = middle - QP_R(QP_PIO2_HI);
-    realv half_sum = qp_atan2(b, a);
-    realv half_diff = qp_atan2(d, c);
+    /* every angle as k pi/4 + r (qp_atan2_parts), rounded once at the end */
+    realv km, rm, ks, rs, kd, rd;
+    qp_atan2_parts(sqrt(c * c + d * d), sqrt(a * a + b * b), &km, &rm);
+    km = QP_R(2) * km - QP_R(symmetric ? 0 : 2); /* 2 atan2(...), - pi/2 for Tait-Bryan */
+    rm = QP_R(2) * rm;
+    qp_atan2_parts(b, a, &ks, &rs); /* half sum */
+    qp_atan2_parts(d, c, &kd, &rd); /* half difference */
     realv sign3 = QP_R(symmetric ? 1 : parity);
-    realv first = half_sum - half_diff;
-    realv third = sign3 * (half_sum + half_diff);
+    realv k_first = ks - kd, r_first = rs - rd;
+    realv k_third = sign3 * (ks + kd), r_third = sign3 * (rs + rd);
 
     intv lock0 = (c == QP_R(0)) & (d == QP_R(0));
     intv lock_pi = (a == QP_R(0)) & (b == QP_R(0));
     intv locked = lock0 | lock_pi;
-    realv lock_angle = lock0 ? QP_R(2) * half_sum : QP_R(2) * half_diff * QP_R(extrinsic ? -1 : 1);
-    if (!extrinsic) lock_angle = sign3 * lock_angle;
+    realv lock_sign = lock0 ? QP_R(2) : QP_R(extrinsic ? -2 : 2);
+    if (!extrinsic) lock_sign = sign3 * lock_sign;
+    realv k_lock = lock_sign * (lock0 ? ks : kd), r_lock = lock_sign * (lock0 ? rs : rd);
 
+    realv k0 = locked ? k_lock : (extrinsic ? k_first : k_third);
+    realv r0 = locked ? r_lock : (extrinsic ? r_first : r_third);
+    realv k2 = locked ? QP_R(0) : (extrinsic ? k_third : k_first);
+    realv r2 = locked ? QP_R(0) : (extrinsic ? r_third : r_first);
     qp_vec3 r;
-    r.x = qp_wrap(locked ? lock_angle : (extrinsic ? first : third));
-    r.y = middle;
-    r.z = qp_wrap(locked ? QP_R(0) : (extrinsic ? third : first));
+    r.x = qp_angle(qp_wrap_parts(k0, r0), r0);
+    r.y = qp_angle(km, rm);
+    r.z = qp_angle(qp_wrap_parts(k2, r2), r2);
     if (check) qp_report(bad, e0, badm);
     qp_st3(out, e0, n, qp_nan_where3(badm, r));
 }

@@ -18,8 +18,9 @@ from . import _api as qp
 from . import _edge_cases as edges
 
 N_RANDOM = 100_000
-TOL = {np.dtype(np.float32): 1e-6, np.dtype(np.float64): 1e-12}
-"""The accuracy bar: max abs error on unit-scale outputs (relative where noted)."""
+TOL = {np.dtype(np.float32): 4 * float(np.finfo(np.float32).eps), np.dtype(np.float64): 1e-12}
+"""The accuracy bar: max abs error on unit-scale outputs (relative where noted): 4 ulp of 1.0
+(4.77e-7) in float32, 1e-12 in float64."""
 
 
 def _quaternions(rng: np.random.Generator, n: int) -> np.ndarray:
