@@ -8,7 +8,7 @@ the suite runs on the CUDA devices instead (``warp-cuda``, ``drjit-cuda``,
 plus the whole edge corpus of ``quatpose._edge_cases``.  The reference runs in
 float64 on the very inputs the backend saw (float32 inputs upcast), so the
 measured error is the backend's alone.  The bar: float64 max abs error
-<= 1e-12, float32 <= 1e-6 (relative for rotate), no NaN, exact slerp ends,
+<= 1e-12, float32 <= 4 ulp = 4.77e-7 (relative for rotate), no NaN, exact slerp ends,
 ``w >= 0`` from ``from_matrix``.
 """
 from __future__ import annotations
@@ -18,7 +18,7 @@ import pytest
 
 import quatpose
 from quatpose import _edge_cases as edges
-from quatpose._conformance import CASES, TOL, measure
+from quatpose._conformance import CASES, TOL, measure, tolerance
 from quatpose._backends import _table
 
 
@@ -31,8 +31,9 @@ def _make_test(name: str):
             nan_at = np.argwhere(np.isnan(out))
             assert not len(nan_at), f"{name} on {backend} returned NaN at {nan_at[:5].tolist()}"
         worst = m.worst
-        assert m.error[worst] <= TOL[dtype], (
-            f"{name} on {backend}/{dtype.name}: max error {m.error[worst]:.3g} > {TOL[dtype]:g} at element "
+        bar = tolerance(CASES[name].op, dtype)
+        assert m.error[worst] <= bar, (
+            f"{name} on {backend}/{dtype.name}: max error {m.error[worst]:.3g} > {bar:g} at element "
             f"{worst}, input {[a[worst].tolist() for a in m.inputs]}"
         )
 
@@ -73,7 +74,10 @@ def test_slerp_grid(target):
     got = quatpose.slerp(q0, q1, t, backend=backend)
     want = quatpose.slerp(q0.astype(np.float64), q1.astype(np.float64), t.astype(np.float64), backend="numpy")
     assert got.shape == (len(q0), len(t), 4) and got.dtype == dtype
-    assert np.abs(got - want).max() <= TOL[dtype]
+    # Extrapolating (t = -1, 2) scales the rounding of the normalized ends by the weights,
+    # |w0| + |w1| <= 2 max(|t|, |1 - t|): the bar is relative to that beyond [0, 1].
+    scale = np.maximum(1.0, np.maximum(np.abs(t), np.abs(1 - t)).astype(np.float64))
+    assert (np.abs(got - want).max(axis=(0, 2)) / scale).max() <= TOL[dtype]
 
 
 BAD = {"zero": np.zeros(4), "nan": np.array([0.0, np.nan, 0.0, 1.0]), "inf": np.array([np.inf, 0.0, 0.0, 1.0])}

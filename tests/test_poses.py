@@ -15,7 +15,7 @@ from scipy.spatial.transform import RigidTransform, Rotation
 import quatpose as qp
 from quatpose import _edge_cases as edges
 from quatpose import reference as ref
-from quatpose._conformance import TOL
+from quatpose._conformance import TOL, tolerance
 from quatpose.interpolation import interpolate
 
 pt = pytest.importorskip("pytransform3d.transformations")  # a test dependency (pyproject's test extra)
@@ -298,9 +298,9 @@ def test_sclerp_grid(target):
     up = [a.astype(np.float64) for a in (qa, pa, qb, pb, t)]
     want_q, want_p = qp.sclerp(*up, backend="numpy")
     assert q.shape == (len(qa), len(t), 4) and p.shape == (len(qa), len(t), 3) and q.dtype == p.dtype == dtype
-    assert np.abs(q - want_q).max() <= TOL[dtype]
+    assert np.abs(q - want_q).max() <= tolerance("sclerp_grid", dtype)
     scale = np.maximum(1.0, np.abs(up[4])[None, :, None] * np.abs(up[3] - up[1]).max(axis=-1, keepdims=True))
-    assert (np.abs(p - want_p) / scale).max() <= 2 * TOL[dtype]
+    assert (np.abs(p - want_p) / scale).max() <= 2 * tolerance("sclerp_grid", dtype)
     with pytest.raises(ValueError, match=r"^`qb` has zero norm at index 3: "):
         bad = qb.copy()
         bad[3] = 0

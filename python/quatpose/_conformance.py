@@ -20,8 +20,21 @@ from . import _poses as pose_api
 from . import _edge_cases as edges
 
 N_RANDOM = 100_000
-TOL = {np.dtype(np.float32): 1e-6, np.dtype(np.float64): 1e-12}
-"""The accuracy bar: max abs error on unit-scale outputs (relative where noted)."""
+TOL = {np.dtype(np.float32): 4 * float(np.finfo(np.float32).eps), np.dtype(np.float64): 1e-12}
+"""The accuracy bar: max abs error on unit-scale outputs (relative where noted): 4 ulp of 1.0
+(4.77e-7) in float32, 1e-12 in float64."""
+
+NOT_YET_4_ULP = frozenset({"canonical", "to_rotvec", "from_rotvec", "angle_between", "pose_multiply", "pose_inverse",
+                           "relative_pose", "transform_points", "to_dual_quaternion", "from_dual_quaternion",
+                           "sclerp", "sclerp_grid"})
+"""Ops whose float32 kernels are held to 1e-6 for now, not 4 ulp: the pose ops came in before the
+4-ulp work and reach 5e-7 to 1e-6 on OpenCL and Dr.Jit (docs/accuracy.md)."""
+
+
+def tolerance(op: str, dtype) -> float:
+    """The accuracy bar of ``op`` in ``dtype`` (see :data:`TOL` and :data:`NOT_YET_4_ULP`)."""
+    dtype = np.dtype(dtype)
+    return 1e-6 if dtype == np.float32 and op in NOT_YET_4_ULP else TOL[dtype]
 
 
 def _quaternions(rng: np.random.Generator, n: int) -> np.ndarray:
