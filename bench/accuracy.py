@@ -18,9 +18,19 @@ import numpy as np
 
 import quatpose
 from quatpose._backends._host import cpu_name
-from quatpose._conformance import CASES, TOL, measure
+from quatpose._conformance import CASES, NOT_YET_4_ULP, TOL, measure, tolerance
 
 KERNEL_BACKENDS = ("warp", "opencl", "drjit")
+
+
+def _verdict(name: str, dtype, worst: float) -> str:
+    """"ok" within the 4-ulp bar; ops still held to 1e-6 say so when they pass only that."""
+    op = CASES[name].op
+    if worst <= TOL[np.dtype(dtype)]:
+        return "ok"
+    if worst <= tolerance(op, dtype):
+        return "ok at 1e-6, above 4 ulp"
+    return "FAILS the bar"
 
 
 def main() -> None:
@@ -43,7 +53,7 @@ def main() -> None:
                     continue
                 eps = np.finfo(dtype).eps
                 err = m.error
-                verdict = "ok" if err.max() <= TOL[np.dtype(dtype)] else "FAILS the bar"
+                verdict = _verdict(name, dtype, float(err.max()))
                 rows.append((name, backend, np.dtype(dtype).name, float(err.max()),
                              float(np.median(err) / eps), float(np.percentile(err, 99.9) / eps), verdict))
         print(f"{name}: done", flush=True)
@@ -58,6 +68,7 @@ def main() -> None:
         f"Inputs: {args.n} random elements plus the edge corpus (`quatpose._edge_cases`); reference: the float64 "
         "NumPy backend on the same (upcast) inputs. Bar: max error "
         f"≤ {TOL[np.dtype(np.float64)]:.3g} (float64), ≤ {TOL[np.dtype(np.float32)]:.3g} (float32, 4 ulp). "
+        f"The float32 bar of {', '.join(sorted(NOT_YET_4_ULP))} is 1e-6 for now (not yet 4 ulp). "
         "ulp columns are the error in units of eps(dtype).",
         "",
         "| op | backend | dtype | max error | median (ulp) | p99.9 (ulp) | verdict |",
